@@ -5,8 +5,9 @@ idempotent (a re-run with nothing new does nothing) and resumable (after a kill 
 run finds the unfinished work by the same queries):
 
 1. ingest new or changed files (by sha256);
-2. if the model does not exist yet and labels are given: import them, train the model and
-   fit its full-body string codebook (``<model>:strings``) on the labelled clips;
+2. if the model does not exist yet and labels are given: import them, train the model, fit
+   its full-body string codebook (``<model>:strings``) and train its range classifier for
+   segmentation (``<model>:ranges``) on the labelled clips;
 3. encode clips that have no codes of the string codebook (motion strings for retrieval);
 4. label clips with no prediction of the model newer than their ingest, and segment those
    of them longer than ``SEGMENT_MIN_S`` seconds (mixed clips: frame ranges by label);
@@ -28,7 +29,7 @@ from mocapdb.encode import encode_clips
 from mocapdb.ingest.job import ingest
 from mocapdb.labels import import_labels
 from mocapdb.retrieval import DEFAULT_LEVEL, refresh_neighbors
-from mocapdb.segment import segment_clips
+from mocapdb.segment import ranges_model, segment_clips, train_ranges
 from mocapdb.subclips import build_index
 from mocapdb.train import DEFAULT_METHOD, label_clips, train_model
 
@@ -110,6 +111,15 @@ def run_job(
         )
         rep.say(f"codebook: {string_codebook(model)} on {cb['n_frames']:,} frames", progress)
 
+    # Also its own step: the range classifier the segmenter needs beside the model.
+    if not _count(con, "model_exists", model=ranges_model(model)):
+        tr = train_ranges(con, db_path, model, random_state=random_state)
+        rep.say(
+            f"train: range classifier {tr.model!r} on {tr.n_clips} clips "
+            f"(with crops and mixes), {tr.fit_seconds:.1f} s",
+            progress,
+        )
+
     enc = encode_clips(con, string_codebook(model), only_new=True, histogram_levels=[1])
     rep.say(f"encode: {enc.clips} clips" if enc.clips else "encode: nothing new", progress)
 
@@ -122,7 +132,7 @@ def run_job(
         )
     ]
     if long:
-        n = segment_clips(con, db_path, model, long)
+        n = segment_clips(con, db_path, model, long, progress=progress)
         rep.say(
             f"segment: {n} segments in {len(long)} clips longer than {SEGMENT_MIN_S:.0f} s",
             progress,

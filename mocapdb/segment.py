@@ -1,14 +1,27 @@
-"""Segmentation of long clips by windowed labelling with a stored model.
+"""Segmentation of long clips into labelled frame ranges: a two-stage partition search.
 
-A window of ``window_s`` seconds slides over the clip every ``hop_s`` seconds; each window is
-a short clip of its own (features computed on its frames alone, so per-clip centering is per
-window) and the model scores it. A frame's score per class is the mean score of the windows
-that cover it; its label is the best class; runs of one label shorter than ``min_s`` are
-absorbed by their neighbours; what remains are the segments.
+Stage 1, cut points: candidate ranges start and end on a grid of ``STEP_S`` seconds and last
+``MIN_S`` to ``MAX_S``. The model's range classifier (``<model>:ranges``,
+:class:`mocapdb.models.ranges.RangeClassifier`) scores every candidate from one encoding of
+the clip, and dynamic programming finds the partition that maximises the sum over its ranges
+of ``length * tanh(best margin)`` plus ``CUT_BONUS_S * fps`` per range. The bonus makes it
+cut too often: its cut points are candidates, not the answer.
+
+Stage 2, labels: every range between two cut points (at most ``JOIN_MAX`` pieces and
+``JOIN_MAX_S`` seconds) is scored by the stored model itself, on the range's own features
+(centred per range, as its training clips were), and by the range classifier. The same
+dynamic programming, with ``length * (tanh(model margin) + tanh(range margin))`` and a cost
+of ``PENALTY_S * fps`` per range, picks the partition; neighbours with one label are merged.
+
+Why two models: the model alone cannot tell a range that spans a boundary from one that
+does not, and the range classifier alone labels less well (both measured, with windowed
+labelling, in ``bench/segment.py``). A model whose method has no margins (the paper's
+methods) leaves stage 2 to the range classifier.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -16,13 +29,18 @@ import pyarrow as pa
 
 from mocapdb import sqlfiles
 from mocapdb.corpus import Layouts, clip_subjects, load_frames
-from mocapdb.dataset import Dataset
 from mocapdb.db import staged, transaction
+from mocapdb.models.clips import ClipSet
 from mocapdb.udfs.features import Representation, features
 
-WINDOW_S = 1.0  # best of 0.75, 1.0, 1.5 s in bench/segment.py
-HOP_S = 0.25
-MIN_S = 0.5
+STEP_S = 0.2  # grid of candidate cut points (0.1 s: same accuracy, 1.3x slower)
+MIN_S = 0.4  # shortest range (HDM05's shortest clips, single hops, are 0.7 s)
+MAX_S = 2.5  # longest stage-1 range (its cuts are candidates; stage 2 joins them)
+CUT_BONUS_S = 0.083  # stage 1: reward per range, so that it over-segments
+PENALTY_S = 0.25  # stage 2: cost per range
+JOIN_MAX = 8  # stage 2: a range joins at most this many stage-1 pieces ...
+JOIN_MAX_S = 10.0  # ... and lasts at most this long (longer motions are merged runs)
+_BATCH = 256  # stage-2 candidates featurised at a time
 
 
 @dataclass(frozen=True)
@@ -30,129 +48,167 @@ class Segment:
     first_frame: int  # 1-based, inclusive
     last_frame: int
     label: str
-    score: float
+    score: float  # the model's confidence in the label, in (0, 1)
 
 
-def window_starts(n_frames: int, window: int, hop: int) -> np.ndarray:
-    if n_frames <= window:
-        return np.array([0])
-    starts = np.arange(0, n_frames - window + 1, hop)
-    if starts[-1] != n_frames - window:  # the last frames get a window of their own
-        starts = np.append(starts, n_frames - window)
-    return starts
+def ranges_model(model: str) -> str:
+    """Name of a model's range classifier in the ``models`` table."""
+    return f"{model}:ranges"
 
 
-def frame_scores(
-    est,
-    method: str,
-    frames: np.ndarray,
-    layout,
-    representations,
-    fps: float,
-    *,
-    window_s=WINDOW_S,
-    hop_s=HOP_S,
-) -> tuple[np.ndarray, np.ndarray]:
-    """(classes, (n_frames, n_classes) mean window scores) of one clip's raw frames."""
-    from mocapdb.train import predict
+def best_partition(n_points: int, first: np.ndarray, last: np.ndarray, value: np.ndarray):
+    """Indices of the candidate ranges ``first[i] -> last[i]`` (grid point indices) that
+    partition points ``0 .. n_points - 1`` with the largest total ``value``; None when no
+    chain of candidates reaches the last point."""
+    order = np.argsort(last, kind="stable")
+    first, last, value = first[order], last[order], value[order]
+    bounds = np.searchsorted(last, np.arange(n_points + 1))
+    best = np.full(n_points, -np.inf)
+    best[0] = 0.0
+    choice = np.full(n_points, -1)
+    for e in range(1, n_points):
+        a, b = bounds[e], bounds[e + 1]
+        if a == b:
+            continue
+        total = best[first[a:b]] + value[a:b]
+        k = int(np.argmax(total))
+        best[e], choice[e] = total[k], a + k
+    if not np.isfinite(best[-1]):
+        return None
+    path, e = [], n_points - 1
+    while e > 0:
+        path.append(order[choice[e]])
+        e = first[choice[e]]
+    return path[::-1]
 
-    n = len(frames)
-    window = max(8, int(round(window_s * fps)))
-    hop = max(1, int(round(hop_s * fps)))
-    starts = window_starts(n, window, hop)
-    ends = np.minimum(starts + window, n)
-    reps = [Representation.parse(r) for r in representations]
-    feats = {str(r): [] for r in reps}
-    parts = {}
-    for a, b in zip(starts, ends, strict=True):
+
+def _grid_candidates(n: int, step: int, min_len: int, max_len: int):
+    grid = np.unique(np.r_[np.arange(0, n, step), n])
+    i, j = np.triu_indices(len(grid), 1)
+    length = grid[j] - grid[i]
+    keep = ((length >= min_len) & (length <= max_len)) | ((i == 0) & (j == len(grid) - 1))
+    return grid, i[keep], j[keep]
+
+
+def cut_points(ranger, clip: ClipSet, n: int, fps: float) -> np.ndarray:
+    """Stage 1: candidate cut frames of one clip, 0 and ``n`` included."""
+    step = max(1, round(STEP_S * fps))
+    grid, i, j = _grid_candidates(n, step, max(1, round(MIN_S * fps)), round(MAX_S * fps))
+    length = (grid[j] - grid[i]).astype(np.float64)
+    M = ranger.range_margins(clip, grid[i], grid[j])
+    value = length * np.tanh(M).max(axis=1) + CUT_BONUS_S * fps
+    path = best_partition(len(grid), i, j, value)
+    if path is None:
+        return np.array([0, n])
+    return np.r_[grid[i[path]], n]
+
+
+def _range_clipsets(frames, layout, reps, starts, ends):
+    """The clips ``frames[a:b]`` for every range, as a ClipSet per batch: uncentred
+    features are computed once and sliced; centred ones subtract each range's mean."""
+    reps = [Representation.parse(r) for r in reps]
+    base, parts = {}, {}
+    for r in reps:
+        X, p = features(frames, layout, dataclasses.replace(r, center=False))
+        base[str(r)], parts[str(r)] = X, p
+    for k in range(0, len(starts), _BATCH):
+        feats = {}
         for r in reps:
-            X, p = features(frames[a:b], layout, r)
-            feats[str(r)].append(X)
-            parts.setdefault(str(r), p)
-    ids = np.array([f"w{a}" for a in starts])
-    ds = Dataset(ids, np.array([""] * len(ids)), np.array([""] * len(ids)), feats, parts)
-    _, _, scores = predict(est, method, ds)
-    if method == "improved":
-        # The share of its pairwise contests the window's winner won (1 = all of them).
-        S = next(iter(scores.values())) * (len(est.classes_) / 2)
-    else:
-        S = scores["D"]
-    # Mean over covering windows, by difference arrays over frame positions.
-    acc = np.zeros((n + 1, S.shape[1]))
-    np.add.at(acc, starts, S)
-    np.add.at(acc, ends, -S)
-    cover = np.zeros(n + 1)
-    np.add.at(cover, starts, 1)
-    np.add.at(cover, ends, -1)
-    total = np.cumsum(acc, axis=0)[:n]
-    count = np.cumsum(cover)[:n]
-    return np.asarray(est.classes_), total / np.maximum(count, 1)[:, None]
+            X = base[str(r)]
+            batch = zip(starts[k : k + _BATCH], ends[k : k + _BATCH], strict=True)
+            sl = [X[a:b] for a, b in batch]
+            feats[str(r)] = [x - x.mean(axis=0) for x in sl] if r.center else sl
+        yield ClipSet(feats, parts, np.arange(len(sl)))
 
 
-def segments_from_scores(classes, scores: np.ndarray, fps: float, *, min_s=MIN_S) -> list[Segment]:
-    """Runs of the per-frame best class, short runs merged into the stronger neighbour."""
-    best = scores.argmax(axis=1)
-    min_len = max(1, int(round(min_s * fps)))
-    while True:
-        starts = np.flatnonzero(np.concatenate(([True], best[1:] != best[:-1])))
-        lengths = np.diff(np.concatenate((starts, [best.size])))
-        short = np.flatnonzero(lengths < min_len)
-        if short.size == 0 or starts.size == 1:
-            break
-        i = short[np.argmin(lengths[short])]
-        a, b = starts[i], starts[i] + lengths[i]
-        left = best[a - 1] if a > 0 else None
-        right = best[b] if b < best.size else None
-        if left is None or (
-            right is not None and scores[a:b, right].mean() > scores[a:b, left].mean()
-        ):
-            best[a:b] = right
+def segment_frames(est, method: str, ranger, frames, layout, fps: float) -> list[Segment]:
+    """Labelled segments of one clip's raw frames (see the module's docstring)."""
+    n = len(frames)
+    reps = [ranger.pose_representation, ranger.velocity_representation]
+    computed = {r: features(frames, layout, r) for r in reps}
+    clip = ClipSet(
+        {r: [X] for r, (X, _) in computed.items()},
+        {r: p for r, (_, p) in computed.items()},
+        np.array([0]),
+    )
+    cuts = cut_points(ranger, clip, n, fps)
+    i, j = np.triu_indices(len(cuts), 1)
+    length = cuts[j] - cuts[i]
+    keep = (j == i + 1) | ((j - i <= JOIN_MAX) & (length <= JOIN_MAX_S * fps))
+    i, j = i[keep], j[keep]
+    a, b = cuts[i], cuts[j]
+    margin = ranger.range_margins(clip, a, b)
+    score = np.tanh(margin)
+    if method == "improved" and list(est.classes_) == list(ranger.classes_):
+        from mocapdb.train import representations_of
+
+        ranges = _range_clipsets(frames, layout, representations_of(est), a, b)
+        margin = np.vstack([est.class_margins(cs) for cs in ranges])  # the model's own
+        score = score + np.tanh(margin)
+    value = (b - a) * score.max(axis=1) - PENALTY_S * fps
+    path = best_partition(len(cuts), i, j, value)
+    if path is None:  # cannot happen (consecutive cuts are always candidates); be safe
+        path = [int(np.flatnonzero((i == 0) & (j == len(cuts) - 1))[0])]
+    label = score.argmax(axis=1)
+    confidence = 1.0 / (1.0 + np.exp(-2.0 * margin))  # as the predictions table's
+    out: list[Segment] = []
+    for q in path:
+        k = label[q]
+        conf = float(confidence[q, k])
+        name = str(ranger.classes_[k])
+        if out and out[-1].label == name:  # merge a run of one label, length-weighted score
+            prev = out[-1]
+            n1, n2 = prev.last_frame - prev.first_frame + 1, int(b[q] - a[q])
+            merged = (prev.score * n1 + conf * n2) / (n1 + n2)
+            out[-1] = Segment(prev.first_frame, int(b[q]), name, merged)
         else:
-            best[a:b] = left
-    out = []
-    for a, n_ in zip(starts, lengths, strict=True):
-        k = best[a]
-        out.append(
-            Segment(int(a) + 1, int(a + n_), str(classes[k]), float(scores[a : a + n_, k].mean()))
-        )
+            out.append(Segment(int(a[q]) + 1, int(b[q]), name, conf))
     return out
 
 
-def segment_clips(
-    con, db_path, model: str, clip_ids, *, window_s=WINDOW_S, hop_s=HOP_S, min_s=MIN_S
-) -> int:
-    """Segment clips with a stored model into the ``segments`` table; return rows written."""
+def train_ranges(con, db_path, model: str, random_state: int = 0):
+    """Fit and store ``<model>:ranges`` on the labelled clips the model was trained on."""
+    from mocapdb.train import train_model
+
+    source = sqlfiles.run(con, "models.sql", "model_labels_source", {"model": model})
+    return train_model(
+        con,
+        db_path,
+        ranges_model(model),
+        method="ranges",
+        labels_source=source[0][0] if source else None,
+        random_state=random_state,
+    )
+
+
+def segment_clips(con, db_path, model: str, clip_ids, *, progress=None) -> int:
+    """Segment clips with a stored model and its range classifier into the ``segments``
+    table; return the rows written."""
     from mocapdb.train import load_model
 
     row, est = load_model(con, db_path, model)
+    _, ranger = load_model(con, db_path, ranges_model(model))
     subjects = clip_subjects(con, clip_ids)
-    fps = dict(
-        con.execute(
-            "SELECT clip_id, fps FROM clips WHERE clip_id IN (SELECT unnest(?))", [list(clip_ids)]
-        ).fetchall()
-    )
+    fps = dict(sqlfiles.run(con, "corpus.sql", "clip_fps", {"clip_ids": list(clip_ids)}))
     layouts = Layouts(con)
     rows = {"clip_id": [], "first_frame": [], "last_frame": [], "label": [], "score": []}
-    for i in range(0, len(clip_ids), 32):
-        chunk = list(clip_ids)[i : i + 32]
+    done = 0
+    for c in range(0, len(clip_ids), 8):
+        chunk = list(clip_ids)[c : c + 8]
         frames = load_frames(con, chunk)
         for clip in chunk:
-            classes, S = frame_scores(
-                est,
-                row["method"],
-                frames[clip],
-                layouts[subjects[clip]],
-                row["representations"],
-                fps[clip],
-                window_s=window_s,
-                hop_s=hop_s,
+            segs = segment_frames(
+                est, row["method"], ranger, frames[clip], layouts[subjects[clip]], fps[clip]
             )
-            for seg in segments_from_scores(classes, S, fps[clip], min_s=min_s):
+            for seg in segs:
                 rows["clip_id"].append(clip)
                 rows["first_frame"].append(seg.first_frame)
                 rows["last_frame"].append(seg.last_frame)
                 rows["label"].append(seg.label)
                 rows["score"].append(seg.score)
+            done += 1
+            if progress:
+                progress(f"segment: {done}/{len(clip_ids)} clips ({clip}: {len(segs)} segments)")
     with (
         staged(
             con,

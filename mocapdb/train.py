@@ -32,9 +32,12 @@ def build_estimator(method: str, random_state: int = 0):
     """A fresh, unfitted estimator for ``method``."""
     from mocapdb.models.improved import ImprovedClassifier
     from mocapdb.models.paper import PaperSuite
+    from mocapdb.models.ranges import RangeClassifier
 
     if method == "improved":
         return ImprovedClassifier(random_state=random_state)
+    if method == "ranges":  # a model's companion for segmentation (mocapdb.segment)
+        return RangeClassifier(random_state=random_state)
     if method in ("A", "B", "C", "D"):
         return PaperSuite(random_state=random_state)
     raise ModelError(f"'method' must be one of {', '.join(METHODS)} (got {method!r})")
@@ -180,6 +183,12 @@ class LabelResult:
 def label_clips(con, db_path, model: str, clip_ids=None, *, batch: int = 128) -> LabelResult:
     """Predict every clip (default: all clips of the corpus) and store scores and predictions."""
     row, est = load_model(con, db_path, model)
+    if row["method"] == "ranges":
+        base = model.removesuffix(":ranges")
+        raise ModelError(
+            f"model {model!r} is the range classifier the segmenter uses beside {base!r}; "
+            f"label clips with {base!r}"
+        )
     if clip_ids is None:
         clip_ids = [r[0] for r in con.execute("SELECT clip_id FROM clips ORDER BY 1").fetchall()]
     counts: dict[str, int] = {}

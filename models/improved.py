@@ -236,6 +236,51 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
         check_is_fitted(self, "svm_")
         return self._hist(self._encode(as_clipset(X)), self.selected_["levels"])
 
+    def range_histograms(self, X, starts, ends) -> np.ndarray:
+        """Histograms of frame ranges ``[starts[i], ends[i])`` of the single clip in ``X``,
+        shape (n_ranges, n_features): the clip is encoded once and each range's codeword
+        counts are differences of running counts, so thousands of candidate ranges cost
+        about as much as one clip. Equal to encoding each range's slice of the features
+        (which is the range's own features only for representations without ``center``)."""
+        check_is_fitted(self, "svm_")
+        X = as_clipset(X)
+        if len(X) != 1:
+            raise ValueError(f"'X' must hold exactly 1 clip (got {len(X)})")
+        starts, ends = np.asarray(starts, dtype=np.int64), np.asarray(ends, dtype=np.int64)
+        n = len(next(iter(X.features.values()))[0])
+        if starts.shape != ends.shape or np.any(starts < 0) or np.any(ends > n):
+            raise ValueError(f"ranges must lie in [0, {n}] with one end per start")
+        if np.any(ends <= starts):
+            raise ValueError("every range must hold at least 1 frame (ends > starts)")
+        inv_length = 1.0 / (ends - starts).astype(np.float64)[:, None]
+        levels = self.selected_["levels"]
+        width = sum(len(BODY_PARTS) * 2**L for L in levels) * len(self.encoders_)
+        out = np.empty((len(starts), width))
+        col = 0
+        for codes, (_, enc) in zip(self._encode(X), self.encoders_, strict=True):
+            deepest = {}  # each part's codeword counts per range, at the tree's depth
+            for part in BODY_PARTS:
+                c = codes[part][0]
+                running = np.zeros((len(c) + 1, 2 ** enc.depths_[part]))
+                running[np.arange(1, len(c) + 1), c] = 1.0
+                np.cumsum(running, axis=0, out=running)
+                deepest[part] = (running[ends] - running[starts]) * inv_length
+            for L in levels:
+                for part in BODY_PARTS:
+                    out[:, col : col + 2**L] = deepest[part].reshape(len(starts), 2**L, -1).sum(2)
+                    col += 2**L
+        return out
+
+    def range_margins(self, X, starts, ends) -> np.ndarray:
+        """Every class's weakest pairwise win on each frame range of the clip in ``X``,
+        shape (n_ranges, n_classes) (see :meth:`range_histograms`,
+        :meth:`PoseHistogramSVM.class_margins`)."""
+        return self.svm_.class_margins(self.range_histograms(X, starts, ends))
+
+    def class_margins(self, X) -> np.ndarray:
+        """Every class's weakest pairwise win on each clip, shape (n_clips, n_classes)."""
+        return self.svm_.class_margins(self._histograms(X))
+
     def soft_scores(self, X) -> np.ndarray:
         """Soft scores per class, shape (n, n_classes): the one-against-one votes divided by
         the number of binary SVMs (rows sum to 1), columns in ``classes_`` order."""

@@ -148,9 +148,15 @@ class PoseHistogramSVM(ClassifierMixin, BaseEstimator):
         return self
 
     def _gram(self, H) -> np.ndarray:
+        """Kernel values against the training rows; only the support vectors' columns are
+        computed (the SVMs read no others), which matters for thousands of rows."""
         check_is_fitted(self, "svc_")
         H = validate_data(self, H, dtype=np.float64, reset=False)
-        return gram(H, self.H_fit_, self.kernel, self.gamma_)
+        svcs = [self.svc_, *getattr(self, "ovr_", [])]
+        cols = np.unique(np.concatenate([svc.support_ for svc in svcs]))
+        K = np.zeros((len(H), len(self.H_fit_)))
+        K[:, cols] = gram(H, self.H_fit_[cols], self.kernel, self.gamma_)
+        return K
 
     def _votes(self, H):
         K = self._gram(H)  # first: it checks that the estimator is fitted
@@ -184,13 +190,14 @@ class PoseHistogramSVM(ClassifierMixin, BaseEstimator):
             votes / votes.sum(axis=1, keepdims=True),
         )
 
-    def weakest_margin(self, H) -> tuple[np.ndarray, np.ndarray]:
-        """(predicted class index, its weakest pairwise win): the smallest decision value of
-        the predicted class's n_classes - 1 one-against-one SVMs, signed towards it. Positive
-        when it beat every other class; around 1 or more when no contest was close."""
-        K = self._gram(H)
-        votes, conf = ovo_votes(self.svc_, K)
-        pred = np.argmax(break_ties(votes, conf), axis=1)
+    def class_margins(self, H) -> np.ndarray:
+        """Every class's weakest pairwise win, shape (n, n_classes): the smallest decision
+        value of the class's n_classes - 1 one-against-one SVMs, signed towards it. Positive
+        only for a class that beat every other one; a row's maximum is its clearest winner
+        (the segmenter scores candidate frame ranges with it)."""
+        return self._margins(self._gram(H))
+
+    def _margins(self, K) -> np.ndarray:
         k = len(self.classes_)
         dec = np.asarray(self.svc_.decision_function(K), dtype=np.float64)
         if k == 2:
@@ -201,7 +208,16 @@ class PoseHistogramSVM(ClassifierMixin, BaseEstimator):
             for j in range(i + 1, k):
                 M[:, i, j], M[:, j, i] = dec[:, p], -dec[:, p]
                 p += 1
-        return pred, M[np.arange(len(dec)), pred].min(axis=1)
+        return M.min(axis=2)
+
+    def weakest_margin(self, H) -> tuple[np.ndarray, np.ndarray]:
+        """(predicted class index, its weakest pairwise win): the smallest decision value of
+        the predicted class's n_classes - 1 one-against-one SVMs, signed towards it. Positive
+        when it beat every other class; around 1 or more when no contest was close."""
+        K = self._gram(H)
+        votes, conf = ovo_votes(self.svc_, K)
+        pred = np.argmax(break_ties(votes, conf), axis=1)
+        return pred, self._margins(K)[np.arange(len(pred)), pred]
 
     def ovr_decision(self, H) -> np.ndarray:
         """Eq. 13: ``w^T phi(x) + b`` of each class's one-versus-rest SVM, shape

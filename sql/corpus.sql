@@ -9,3 +9,7 @@ SELECT bone, axis, axis_order, dofs FROM skeleton_bones WHERE subject = $subject
 -- name: root_order
 -- The root's DOF order of a subject.
 SELECT root_order FROM skeletons WHERE subject = $subject;
+
+-- name: clip_fps
+-- Frame rate of each of a list of clips.
+SELECT clip_id, fps FROM clips WHERE clip_id IN (SELECT unnest($clip_ids));

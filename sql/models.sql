@@ -38,3 +38,7 @@ WHERE c.n_frames / c.fps > $min_s
        OR NOT EXISTS (SELECT 1 FROM predictions p WHERE p.clip_id = c.clip_id
                       AND p.model = $model AND p.predicted_at >= c.ingested_at))
 ORDER BY c.clip_id;
+
+-- name: model_labels_source
+-- The label source a model was trained on (NULL: every source).
+SELECT labels_source FROM models WHERE model = $model;

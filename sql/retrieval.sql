@@ -23,3 +23,7 @@ FROM staged_index;
 -- name: subclip_arrays
 -- The stored arrays of a sub-clip index.
 SELECT name, ints, texts FROM subclip_index WHERE codebook_id = $codebook_id AND level = $level;
+
+-- name: subclip_built_at
+-- When a codebook level's sub-clip index was last built (no row: never).
+SELECT max(built_at) FROM subclip_index WHERE codebook_id = $codebook_id AND level = $level;

@@ -60,13 +60,14 @@ def test_kill_minus_9_then_rerun_completes(data_dir, tmp_path):
             os.kill(proc.pid, signal.SIGKILL)
         proc.wait()
         states.append(job_counts(db))  # the database opens after every kill
-    assert states[0] != (105, 105, 105, 105, 1050, 1, 105, True), (
+    assert states[0] != (105, 105, 105, 105, 1050, 2, 105, True), (
         "the first kill landed after the end"
     )
     done = subprocess.run(job_cmd(data_dir, db), capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
-    # 105 clips (36 labelled + 69 extra), each predicted once, one string, 10 neighbours.
-    assert job_counts(db) == (105, 105, 105, 105, 1050, 1, 105, True)
+    # 105 clips (36 labelled + 69 extra), each predicted once, one string, 10 neighbours;
+    # two models: the classifier and its range classifier for segmentation.
+    assert job_counts(db) == (105, 105, 105, 105, 1050, 2, 105, True)
     again = subprocess.run(job_cmd(data_dir, db), capture_output=True, text=True)
     assert again.returncode == 0
     assert "ingested 0, replaced 0, unchanged 105" in again.stdout
@@ -84,7 +85,7 @@ def test_kill_minus_9_then_rerun_completes(data_dir, tmp_path):
     """).fetchall()[0][0]
     assert gaps == 0  # segments tile each clip
     con.close()
-    assert job_counts(db) == (105, 105, 105, 105, 1050, 1, 105, True)
+    assert job_counts(db) == (105, 105, 105, 105, 1050, 2, 105, True)
 
 
 def test_second_concurrent_run_exits_at_once(data_dir, tmp_path):

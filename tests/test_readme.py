@@ -12,7 +12,8 @@ from mocapdb.codebooks import FitParams, fit_codebooks
 from mocapdb.encode import encode_clips
 from mocapdb.labels import import_labels
 from mocapdb.retrieval import refresh_neighbors
-from mocapdb.segment import segment_clips
+from mocapdb.segment import segment_clips, train_ranges
+from mocapdb.subclips import build_index
 from mocapdb.train import label_clips, train_model
 
 
@@ -40,9 +41,11 @@ def labelled_db(real_db, data_dir, tmp_path_factory):
         "SELECT clip_id FROM clips WHERE corpus = 'hdm05' AND subject IN ('bd','bk','dg')"))
     encode_clips(con, "cb")
     refresh_neighbors(con, "cb", level=12)
+    build_index(con, "cb", 12)  # the sub-clip example's index
     # The model the README's prediction examples name.
     train_model(con, db, "hdm05", labels_source="hdm05")
     label_clips(con, db, "hdm05")
+    train_ranges(con, db, "hdm05")
     segment_clips(con, db, "hdm05", ["13_30"])
     yield con
     con.close()

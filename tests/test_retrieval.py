@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import duckdb
 import pytest
 from click.testing import CliRunner
 from conftest import copy_db
@@ -104,6 +105,32 @@ def test_subclip_index_is_stored_and_excludes_the_query_clip(db):
         0
     ][0]
     assert stored == 9
+
+
+def test_subclip_search_sql_equals_python(db):
+    """The SQL form (motion_query + subclip_search) gives find_subclips' answer, and it
+    follows a rebuilt index."""
+    _, con = db
+    from mocapdb.subclips import build_index, find_subclips
+
+    build_index(con, "ret", 10)
+    clip = "HDM_mm_squat1Reps_037_120"
+    want = [
+        (h.clip_id, h.first_frame, h.last_frame, h.length)
+        for h in find_subclips(con, clip, frames=(20, 150), level=10, codebook_id="ret", limit=8)
+    ]
+    sql = """SELECT unnest(subclip_search('ret', 10, motion_query(?, 20, 150, 'ret', 10), ?, 8),
+                           recursive := true)"""
+    assert con.execute(sql, [clip, clip]).fetchall() == want
+    assert len(want) == 8
+    # NULL exclusion: the query clip finds itself, as its own longest match.
+    top = con.execute(
+        "SELECT subclip_search('ret', 10, motion_query(?, 20, 150, 'ret', 10), NULL, 1)[1]",
+        [clip],
+    ).fetchall()[0][0]
+    assert top["clip_id"] == clip
+    with pytest.raises(duckdb.Error, match="no sub-clip index for codebook 'nope'"):
+        con.execute("SELECT subclip_search('nope', 10, [1, 2, 3]::UINTEGER[], NULL, 5)")
 
 
 def test_cli_subclip(db, data_dir):

@@ -34,3 +34,15 @@ CREATE TABLE IF NOT EXISTS subclip_index (
     built_at    TIMESTAMP NOT NULL,
     PRIMARY KEY (codebook_id, level, name)
 );
+
+-- motion_query(clip, first, last, codebook, lvl): the runs of a clip's full-body motion
+-- string that overlap frames first..last (1-based, inclusive), as a query string for
+-- subclip_search(). NULL when the clip has no string at that codebook level.
+CREATE OR REPLACE MACRO motion_query(clip, first_f, last_f, codebook, lvl) AS (
+    SELECT list(sym ORDER BY k) FROM (
+        SELECT unnest(symbols) AS sym, unnest(run_starts) AS s, unnest(run_lengths) AS n,
+               generate_subscripts(symbols, 1) AS k
+        FROM motion_strings
+        WHERE clip_id = clip AND codebook_id = codebook AND level = lvl AND part = 'full')
+    WHERE s <= last_f AND s + n - 1 >= first_f
+);
