@@ -1,7 +1,8 @@
 """Retrieval benchmark on HDM05: each clip queried against all others (same class = relevant).
 
 Compared in one run: the paper's string similarity (SRP, and MLM) at each level on the paper's
-raw angles and on this project's representation (rotmat+heading+center), 1-NN DTW distances
+raw angles and on this project's representation (rotmat+heading+center), the improved
+model's representation (pose + velocity histogram pyramids), 1-NN DTW distances
 (aeon, 64 resampled points, 10% band) and cosine similarity over MiniRocket features. The
 codebooks and MiniRocket are fitted on all HDM05 clips without labels (retrieval is
 unsupervised), so no label reaches any ranking.
@@ -29,9 +30,13 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import peers  # noqa: E402
+from common import environment  # noqa: E402
 from mocapdb.ingest.job import ingest  # noqa: E402
-from mocapdb.models.clips import as_clipset  # noqa: E402
-from mocapdb.models.encoding import CodebookEncoder, motion_strings  # noqa: E402
+from mocapdb.models.clips import (
+    BODY_PARTS,  # noqa: E402
+    as_clipset,  # noqa: E402
+)
+from mocapdb.models.encoding import CodebookEncoder, histograms, motion_strings  # noqa: E402
 from mocapdb.udfs.similarity import similarity_matrix  # noqa: E402
 
 import mocapdb  # noqa: E402
@@ -66,7 +71,7 @@ def main():
     con = mocapdb.connect(Path(tmp.name) / "r.duckdb")
     ingest(con, [args.data])
     import_labels(con, Path(args.data) / "hdm05" / "labels.csv", source="hdm05")
-    reps = ["raw", "rotmat+heading+center", peers.REPRESENTATION]
+    reps = ["raw", "rotmat+heading+center", "rotmat+heading+vel4", peers.REPRESENTATION]
     ds = load_dataset(con, reps, source="hdm05")
     labels = np.asarray(ds.labels)
     n = len(labels)
@@ -86,6 +91,34 @@ def main():
                              **retrieval_scores(getattr(res, measure), labels),
                              "ms_per_query": dt / n * 1e3, "codebook_fit_s": fit_s})
         print(f"strings {rep}: done", file=sys.stderr, flush=True)
+
+    # The improved model's representation: pose and velocity codeword-histogram pyramids of
+    # three seeded part-codebook sets (its defaults), compared by the Hellinger affinity
+    # (cosine of square-rooted histograms) or the chi-square distance.
+    t = time.perf_counter()
+    blocks = []
+    for seed in (0, 1, 2):
+        for rep in ("rotmat+heading+center", "rotmat+heading+vel4"):
+            enc = CodebookEncoder(rep, BODY_PARTS, depth=7, subsample=4, random_state=seed)
+            codes = enc.fit(as_clipset(ds)).transform(as_clipset(ds))
+            blocks += [histograms(codes, BODY_PARTS, L, depth=7) for L in (3, 4, 5, 6, 7)]
+    H = np.hstack(blocks)
+    fit_s = time.perf_counter() - t
+    t = time.perf_counter()
+    R = np.sqrt(H)
+    R /= np.linalg.norm(R, axis=1, keepdims=True)
+    S = R @ R.T
+    dt = time.perf_counter() - t
+    rows.append({"method": "improved model's histograms, Hellinger", **retrieval_scores(S, labels),
+                 "ms_per_query": dt / n * 1e3, "codebook_fit_s": fit_s})
+    from sklearn.metrics.pairwise import additive_chi2_kernel
+
+    t = time.perf_counter()
+    S = additive_chi2_kernel(H, H)
+    dt = time.perf_counter() - t
+    rows.append({"method": "improved model's histograms, chi-square", **retrieval_scores(S, labels),
+                 "ms_per_query": dt / n * 1e3, "codebook_fit_s": fit_s})
+    print("histograms: done", file=sys.stderr, flush=True)
 
     from aeon.distances import dtw_pairwise_distance
     from aeon.transformations.collection.convolution_based import MiniRocket
@@ -122,8 +155,9 @@ def main():
 
     best = {k: max(rows, key=lambda r: r["map"] if k == "all" else
                    (r["map"] if r["method"].startswith(k) else -1))
-            for k in ("strings", "1-NN DTW", "MiniRocket", "all")}
-    report = {"n_clips": n, "results": rows, "best": best, "job": job}
+            for k in ("strings", "improved", "1-NN DTW", "MiniRocket", "all")}
+    report = {"environment": environment(), "n_clips": n, "results": rows, "best": best,
+              "job": job}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(report, indent=2))
     print(f"\nHDM05 retrieval, {n} clips, each against all others")

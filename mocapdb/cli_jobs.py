@@ -136,21 +136,38 @@ def evaluate(db_path, protocol, labels_source, test_subjects, seeds, out, no_pap
 @click.option("--codebook", "codebook_id", help="Codebook set (default: the newest with strings).")
 @click.option("--measure", type=click.Choice(["srp", "mlm"]), default="srp", show_default=True)
 @click.option("--asf", type=click.Path(dir_okay=False), help="Skeleton of an AMC file query.")
+@click.option(
+    "--model",
+    help="Rank by this (improved) model's histogram representation instead of strings.",
+)
 @library_errors
-def similar(query, db_path, k, level, codebook_id, measure, asf):
+def similar(query, db_path, k, level, codebook_id, measure, asf, model):
     """Clips most similar to QUERY (a clip id, or an AMC file not in the corpus).
 
-    Ranks by the paper's motion-string similarity (SRP, or MLM) at one level.
+    Ranks by the paper's motion-string similarity (SRP, or MLM) at one level; with --model,
+    by the Hellinger affinity of the model's pose and velocity histograms (best on HDM05).
 
     \b
     Example:
         mocapdb similar HDM_mm_squat1Reps_037_120 --db mocap.duckdb -k 5
         mocapdb similar ~/new_take.amc --asf ~/actor.asf --db mocap.duckdb --level 10
+        mocapdb similar 13_30 --db mocap.duckdb --model hdm05
     """
     from mocapdb.retrieval import similar as rank
 
     con = connect(db_path)
     try:
+        if model is not None:
+            from mocapdb.histogram_retrieval import similar_by_model
+
+            found = similar_by_model(con, db_path, model, query, k=k, asf=asf)
+            click.echo(
+                format_table(
+                    ["rank", "clip_id", "affinity"],
+                    [(h.rank, h.clip_id, h.affinity) for h in found],
+                )
+            )
+            return
         hits = rank(con, query, k=k, level=level, codebook_id=codebook_id, measure=measure, asf=asf)
     finally:
         con.close()
@@ -227,7 +244,7 @@ EXAMPLE_QUERIES = (
         "GROUP BY ALL ORDER BY c.corpus, clips DESC LIMIT 12",
     ),
     (
-        "Segments of the longest clip (windowed labelling)",
+        "Segments of the longest clip (two-stage segmenter)",
         "SELECT clip_id, first_frame, last_frame, label, round(score, 2) AS score FROM segments "
         "WHERE model = $model AND clip_id = (SELECT clip_id FROM clips "
         "ORDER BY n_frames DESC, clip_id LIMIT 1) ORDER BY first_frame LIMIT 8",
@@ -237,6 +254,19 @@ EXAMPLE_QUERIES = (
         "SELECT clip_id, rank, neighbor_id, round(srp, 1) AS srp FROM neighbors "
         "WHERE codebook_id = $model || ':strings' AND clip_id = (SELECT min(clip_id) FROM clips) "
         "ORDER BY rank LIMIT 5",
+    ),
+    (
+        "Clips like the first squat of actor mm, by the model's clip vectors",
+        "SELECT m.clip_id, round(list_dot_product(q.vector, m.vector), 3) AS affinity "
+        "FROM clip_vectors q JOIN clip_vectors m USING (model) WHERE q.model = $model "
+        "AND q.clip_id = (SELECT min(clip_id) FROM clips WHERE clip_id LIKE 'HDM_mm_squat%') "
+        "AND m.clip_id <> q.clip_id ORDER BY affinity DESC LIMIT 5",
+    ),
+    (
+        "Where does a motion like frames 100-400 of the longest clip occur (sub-clip index)",
+        "SELECT unnest(subclip_search($model || ':strings', 12, motion_query(q.clip_id, 100, 400, "
+        "$model || ':strings', 12), q.clip_id, 5), recursive := true) FROM (SELECT clip_id "
+        "FROM clips ORDER BY n_frames DESC, clip_id LIMIT 1) q",
     ),
 )
 

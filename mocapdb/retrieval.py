@@ -55,8 +55,9 @@ def corpus_strings(con, codebook_id: str, level: int) -> tuple[list[str], list[n
     return [r[0] for r in rows], [np.asarray(r[1], np.int64) for r in rows]
 
 
-def string_of_file(con, codebook_id: str, level: int, amc_path, asf_path=None) -> np.ndarray:
-    """The motion string of an AMC file outside the corpus, with a stored codebook."""
+def read_query_file(amc_path, asf_path=None) -> tuple[np.ndarray, SkeletonLayout]:
+    """(frame values, layout) of an AMC file outside the corpus (its skeleton found as the
+    ingest finds it, or ``asf_path``)."""
     from mocapdb.ingest.amc import read_amc
     from mocapdb.ingest.asf import read_asf
     from mocapdb.ingest.scan import clip_id_of, skeleton_candidates
@@ -69,13 +70,21 @@ def string_of_file(con, codebook_id: str, level: int, amc_path, asf_path=None) -
             raise MocapdbError(f"{amc_path}: no skeleton found; pass --asf")
     skeleton = read_asf(asf_path)
     motion = read_amc(amc_path, skeleton)
+    return motion.values, SkeletonLayout.from_skeleton(skeleton, motion.bone_order)
+
+
+def string_of_file(con, codebook_id: str, level: int, amc_path, asf_path=None) -> np.ndarray:
+    values, layout = read_query_file(amc_path, asf_path)
     cb = codebook_set(con, codebook_id)
-    layout = SkeletonLayout.from_skeleton(skeleton, motion.bone_order)
-    X, parts = features(motion.values, layout, Representation.parse(cb["representation"]))
+    X, parts = features(values, layout, Representation.parse(cb["representation"]))
     tree = load_tree(con, codebook_id, "full")
     codes = encode_greedy(tree, X[:, part_columns(parts, "full")]) >> (tree.depth - level)
     keep = np.concatenate(([True], codes[1:] != codes[:-1]))
     return codes[keep]
+
+
+def is_file_query(query) -> bool:
+    return Path(str(query)).suffix.lower() in (".amc", ".gz") or Path(str(query)).exists()
 
 
 def similar(
@@ -98,7 +107,7 @@ def similar(
     ids, strings = corpus_strings(con, codebook_id, level)
     if isinstance(query, str) and query in ids:
         q, skip = strings[ids.index(query)], query
-    elif Path(str(query)).suffix.lower() in (".amc", ".gz") or Path(str(query)).exists():
+    elif is_file_query(query):
         q, skip = string_of_file(con, codebook_id, level, query, asf), None
     else:
         raise MocapdbError(f"{query!r} is neither a clip of the corpus nor an AMC file")

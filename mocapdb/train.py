@@ -68,18 +68,33 @@ PAPER_ANSWER = {"A": "A-SL13", "B": "B-PL06", "C": "C", "D": "D"}
 
 def predict(est, method: str, ds) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
     """(labels, confidence, {score name: (n, n_classes) soft scores}) for a dataset."""
+    labels, confidence, scores, _ = predict_with_vectors(est, method, ds)
+    return labels, confidence, scores
+
+
+def predict_with_vectors(est, method: str, ds):
+    """:func:`predict`, plus each clip's ``clip_vectors`` row (the improved model's
+    histograms, square-rooted, unit length; None for other methods)."""
     if method == "improved":
         # Vote shares saturate (the winner usually takes all its k-1 contests); the weakest
         # pairwise margin says how close the nearest rival came.
-        labels, soft, confidence = est.predict_confidence(ds)
-        return labels, confidence, {"improved": soft}
+        H = est.transform(ds)
+        labels, soft, confidence = est.predict_confidence(ds, histograms=H)
+        return labels, confidence, {"improved": soft}, unit_roots(H)
     out = est.predict_scores(ds)
     answer = PAPER_ANSWER[method]
     labels = out.predictions[answer]
     soft = out.scores[answer]
     col = np.searchsorted(out.classes, labels)
     confidence = soft[np.arange(len(labels)), col] / np.maximum(soft.sum(axis=1), 1e-12)
-    return labels, confidence, dict(out.scores)
+    return labels, confidence, dict(out.scores), None
+
+
+def unit_roots(H: np.ndarray) -> np.ndarray:
+    """Square roots of histogram rows scaled to unit length: their dot product is the
+    Hellinger affinity of the histograms (1 = identical)."""
+    R = np.sqrt(np.maximum(H, 0.0))
+    return R / np.maximum(np.linalg.norm(R, axis=1, keepdims=True), 1e-12)
 
 
 @dataclass(frozen=True)
@@ -195,7 +210,7 @@ def label_clips(con, db_path, model: str, clip_ids=None, *, batch: int = 128) ->
     for i in range(0, len(clip_ids), batch):
         chunk = list(clip_ids[i : i + batch])
         ds = load_dataset(con, row["representations"], clip_ids=chunk)
-        labels, confidence, scores = predict(est, row["method"], ds)
+        labels, confidence, scores, vectors = predict_with_vectors(est, row["method"], ds)
         classes = [str(c) for c in est.classes_]
         score_rows = {"clip_id": [], "method": [], "label": [], "score": []}
         for name, S in scores.items():
@@ -209,6 +224,10 @@ def label_clips(con, db_path, model: str, clip_ids=None, *, batch: int = 128) ->
                 "clip_id": ds.clip_ids.tolist(),
                 "label": [str(v) for v in labels],
                 "confidence": np.asarray(confidence, float),
+                "vector": pa.array(
+                    [None] * len(ds) if vectors is None else list(vectors.astype(np.float32)),
+                    type=pa.list_(pa.float32()),
+                ),
             }
         )
         with (

@@ -281,6 +281,12 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
         """Every class's weakest pairwise win on each clip, shape (n_clips, n_classes)."""
         return self.svm_.class_margins(self._histograms(X))
 
+    def transform(self, X) -> np.ndarray:
+        """The selected histogram pyramids of every clip, shape (n_clips, n_features): the
+        model's representation (query by example ranks clips by it, see
+        :mod:`mocapdb.histogram_retrieval`)."""
+        return self._histograms(X)
+
     def soft_scores(self, X) -> np.ndarray:
         """Soft scores per class, shape (n, n_classes): the one-against-one votes divided by
         the number of binary SVMs (rows sum to 1), columns in ``classes_`` order."""
@@ -295,12 +301,13 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
         """Labels: most one-against-one votes, ties broken by the summed decision values."""
         return self.classes_[self.svm_.predict(self._histograms(X))]
 
-    def predict_confidence(self, X) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def predict_confidence(self, X, histograms=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(labels, soft scores, confidence) from one encoding pass. Confidence is a logistic
         squash of the weakest pairwise win of the predicted class
         (:meth:`PoseHistogramSVM.weakest_margin`): 0.5 where one contest was a toss-up,
-        near 1 only when the class beat every other one clearly."""
-        H = self._histograms(X)
+        near 1 only when the class beat every other one clearly. ``histograms``, if given,
+        is :meth:`transform` of ``X``, already computed (``X`` is then ignored)."""
+        H = self._histograms(X) if histograms is None else histograms
         _, soft = self.svm_.predict_scores(H)
         pred, margin = self.svm_.weakest_margin(H)
         return self.classes_[pred], soft, 1.0 / (1.0 + np.exp(-2.0 * margin))

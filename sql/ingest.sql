@@ -20,6 +20,7 @@ DELETE FROM motion_strings WHERE clip_id IN (SELECT clip_id FROM staged_clips);
 DELETE FROM pose_histograms WHERE clip_id IN (SELECT clip_id FROM staged_clips);
 DELETE FROM scores WHERE clip_id IN (SELECT clip_id FROM staged_clips);
 DELETE FROM predictions WHERE clip_id IN (SELECT clip_id FROM staged_clips);
+DELETE FROM clip_vectors WHERE clip_id IN (SELECT clip_id FROM staged_clips);
 DELETE FROM segments WHERE clip_id IN (SELECT clip_id FROM staged_clips);
 DELETE FROM neighbors WHERE clip_id IN (SELECT clip_id FROM staged_clips)
     OR neighbor_id IN (SELECT clip_id FROM staged_clips);

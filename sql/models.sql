@@ -2,11 +2,13 @@
 -- A trained model replaces any model of the same name (its old labels go with it).
 DELETE FROM scores WHERE model = $model;
 DELETE FROM predictions WHERE model = $model;
+DELETE FROM clip_vectors WHERE model = $model;
 DELETE FROM models WHERE model = $model;
 INSERT INTO models BY NAME SELECT *, now()::TIMESTAMP AS created_at FROM staged_model;
 
 -- name: replace_labels
--- The staged scores and predictions of a batch of clips replace that model's earlier ones.
+-- The staged scores, predictions and vectors of a batch of clips replace that model's
+-- earlier ones.
 DELETE FROM scores WHERE model = $model
     AND clip_id IN (SELECT clip_id FROM staged_predictions);
 DELETE FROM predictions WHERE model = $model
@@ -14,6 +16,10 @@ DELETE FROM predictions WHERE model = $model
 INSERT INTO scores SELECT clip_id, $model, method, label, score FROM staged_scores;
 INSERT INTO predictions SELECT clip_id, $model, label, confidence, now()::TIMESTAMP
 FROM staged_predictions;
+DELETE FROM clip_vectors WHERE model = $model
+    AND clip_id IN (SELECT clip_id FROM staged_predictions);
+INSERT INTO clip_vectors SELECT clip_id, $model, vector FROM staged_predictions
+WHERE vector IS NOT NULL;
 
 -- name: unlabelled_clips
 -- Clips with no prediction of the model made since they were (re-)ingested.

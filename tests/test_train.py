@@ -73,9 +73,12 @@ def test_predictions_readable_by_a_plain_duckdb_client(trained):
     conf = plain.execute("SELECT min(confidence), max(confidence) FROM predictions").fetchall()
     assert 0 <= conf[0][0] <= conf[0][1] <= 1
     # Confidence separates the clips the model was trained on from unlabelled other motions.
-    by_corpus = dict(plain.execute(
-        "SELECT c.corpus, avg(p.confidence) FROM predictions p JOIN clips c USING (clip_id) "
-        "GROUP BY 1").fetchall())
+    by_corpus = dict(
+        plain.execute(
+            "SELECT c.corpus, avg(p.confidence) FROM predictions p JOIN clips c USING (clip_id) "
+            "GROUP BY 1"
+        ).fetchall()
+    )
     assert by_corpus["cmu"] > by_corpus["extra"]
     plain.close()
 
@@ -162,3 +165,39 @@ def test_cli_evaluate_report(real_db, data_dir, tmp_path):
     assert methods["default"]["accuracy"] > 0.8
     assert (out / "confusion.png").read_bytes()[:4] == b"\x89PNG"
     assert "default" in r.output and "per class" in r.output
+
+
+def test_clip_vectors_rank_like_the_model_and_in_plain_sql(trained, data_dir):
+    """Labelling stores each clip's unit square-rooted histograms; similar_by_model ranks by
+    their dot product, the same ranking a plain DuckDB client gets from list_dot_product,
+    and an AMC file of a corpus clip finds that clip first with affinity 1."""
+    from mocapdb.histogram_retrieval import similar_by_model
+
+    db, _, _ = trained
+    con = mocapdb.connect(db)
+    try:
+        n, norms = con.execute(
+            "SELECT count(*), list(list_dot_product(vector, vector)) FROM clip_vectors "
+            "WHERE model = 'cmu-model'"
+        ).fetchall()[0]
+        assert n == 46 and np.allclose(norms, 1.0, atol=1e-5)
+        hits = similar_by_model(con, db, "cmu-model", "02_01", k=5)
+        assert [h.rank for h in hits] == [1, 2, 3, 4, 5]
+        assert all(h.clip_id != "02_01" for h in hits)
+        assert all(a.affinity >= b.affinity for a, b in zip(hits, hits[1:], strict=False))
+        mine = similar_by_model(con, db, "cmu-model", data_dir / "cmu" / "amc" / "02_01.amc", k=1)
+        assert mine[0].clip_id == "02_01" and mine[0].affinity == pytest.approx(1.0, abs=1e-5)
+        with pytest.raises(MocapdbError, match="neither a clip"):
+            similar_by_model(con, db, "cmu-model", "no_such_clip")
+    finally:
+        con.close()
+    plain = duckdb.connect(str(db), read_only=True)
+    try:
+        sql = plain.execute(
+            """SELECT m.clip_id FROM clip_vectors q JOIN clip_vectors m USING (model)
+               WHERE q.model = 'cmu-model' AND q.clip_id = '02_01' AND m.clip_id <> q.clip_id
+               ORDER BY list_dot_product(q.vector, m.vector) DESC, m.clip_id LIMIT 5"""
+        ).fetchall()
+    finally:
+        plain.close()
+    assert [r[0] for r in sql] == [h.clip_id for h in hits]

@@ -27,6 +27,16 @@ CREATE TABLE IF NOT EXISTS scores (
     PRIMARY KEY (clip_id, model, method, label)
 );
 
+-- The improved model's representation of each clip: its histogram pyramids, square-rooted
+-- and scaled to unit length, so list_dot_product of two is their Hellinger affinity (1 =
+-- identical). Written with the predictions; "find clips like this one" ranks by it.
+CREATE TABLE IF NOT EXISTS clip_vectors (
+    clip_id VARCHAR NOT NULL,
+    model   VARCHAR NOT NULL,
+    vector  FLOAT[] NOT NULL,
+    PRIMARY KEY (clip_id, model)
+);
+
 -- The model's answer per clip.
 CREATE TABLE IF NOT EXISTS predictions (
     clip_id      VARCHAR NOT NULL,
