@@ -30,7 +30,6 @@ import pyarrow as pa
 from mocapdb import sqlfiles
 from mocapdb.corpus import Layouts, clip_subjects, load_frames
 from mocapdb.db import staged, transaction
-from mocapdb.models.clips import ClipSet
 from mocapdb.udfs.features import Representation, features
 
 STEP_S = 0.2  # grid of candidate cut points (0.1 s: same accuracy, 1.3x slower)
@@ -106,6 +105,8 @@ def cut_points(ranger, clip: ClipSet, n: int, fps: float) -> np.ndarray:
 def _range_clipsets(frames, layout, reps, starts, ends):
     """The clips ``frames[a:b]`` for every range, as a ClipSet per batch: uncentred
     features are computed once and sliced; centred ones subtract each range's mean."""
+    from mocapdb.models.clips import ClipSet  # scikit-learn loads only when segmenting
+
     reps = [Representation.parse(r) for r in reps]
     base, parts = {}, {}
     for r in reps:
@@ -123,6 +124,7 @@ def _range_clipsets(frames, layout, reps, starts, ends):
 
 def segment_frames(est, method: str, ranger, frames, layout, fps: float) -> list[Segment]:
     """Labelled segments of one clip's raw frames (see the module's docstring)."""
+    from mocapdb.models.clips import ClipSet
     n = len(frames)
     reps = [ranger.pose_representation, ranger.velocity_representation]
     computed = {r: features(frames, layout, r) for r in reps}
