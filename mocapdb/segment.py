@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pyarrow as pa
@@ -31,6 +32,9 @@ from mocapdb import sqlfiles
 from mocapdb.corpus import Layouts, clip_subjects, load_frames
 from mocapdb.db import staged, transaction
 from mocapdb.udfs.features import Representation, features
+
+if TYPE_CHECKING:
+    from mocapdb.models.clips import ClipSet
 
 STEP_S = 0.2  # grid of candidate cut points (0.1 s: same accuracy, 1.3x slower)
 MIN_S = 0.4  # shortest range (HDM05's shortest clips, single hops, are 0.7 s)
