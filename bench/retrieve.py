@@ -87,9 +87,14 @@ def main():
             res = similarity_matrix(strings)
             dt = time.perf_counter() - t
             for measure in ("srp", "mlm"):
-                rows.append({"method": f"strings {rep} L{level} {measure.upper()}",
-                             **retrieval_scores(getattr(res, measure), labels),
-                             "ms_per_query": dt / n * 1e3, "codebook_fit_s": fit_s})
+                rows.append(
+                    {
+                        "method": f"strings {rep} L{level} {measure.upper()}",
+                        **retrieval_scores(getattr(res, measure), labels),
+                        "ms_per_query": dt / n * 1e3,
+                        "codebook_fit_s": fit_s,
+                    }
+                )
         print(f"strings {rep}: done", file=sys.stderr, flush=True)
 
     # The improved model's representation: pose and velocity codeword-histogram pyramids of
@@ -109,15 +114,27 @@ def main():
     R /= np.linalg.norm(R, axis=1, keepdims=True)
     S = R @ R.T
     dt = time.perf_counter() - t
-    rows.append({"method": "improved model's histograms, Hellinger", **retrieval_scores(S, labels),
-                 "ms_per_query": dt / n * 1e3, "codebook_fit_s": fit_s})
+    rows.append(
+        {
+            "method": "improved model's histograms, Hellinger",
+            **retrieval_scores(S, labels),
+            "ms_per_query": dt / n * 1e3,
+            "codebook_fit_s": fit_s,
+        }
+    )
     from sklearn.metrics.pairwise import additive_chi2_kernel
 
     t = time.perf_counter()
     S = additive_chi2_kernel(H, H)
     dt = time.perf_counter() - t
-    rows.append({"method": "improved model's histograms, chi-square", **retrieval_scores(S, labels),
-                 "ms_per_query": dt / n * 1e3, "codebook_fit_s": fit_s})
+    rows.append(
+        {
+            "method": "improved model's histograms, chi-square",
+            **retrieval_scores(S, labels),
+            "ms_per_query": dt / n * 1e3,
+            "codebook_fit_s": fit_s,
+        }
+    )
     print("histograms: done", file=sys.stderr, flush=True)
 
     from aeon.distances import dtw_pairwise_distance
@@ -128,8 +145,9 @@ def main():
     t = time.perf_counter()
     D = dtw_pairwise_distance(X, window=peers.DTW_WINDOW)
     dt = time.perf_counter() - t
-    rows.append({"method": "1-NN DTW", **retrieval_scores(-D, labels),
-                 "ms_per_query": dt / n * 1e3})
+    rows.append(
+        {"method": "1-NN DTW", **retrieval_scores(-D, labels), "ms_per_query": dt / n * 1e3}
+    )
     print("dtw: done", file=sys.stderr, flush=True)
     Xr = peers.resample(ds.features[peers.REPRESENTATION], peers.ROCKET_LENGTH)
     mr = MiniRocket(random_state=0, n_jobs=1)
@@ -139,34 +157,57 @@ def main():
     F /= np.linalg.norm(F, axis=1, keepdims=True) + 1e-12
     C = F @ F.T
     dt = time.perf_counter() - t
-    rows.append({"method": "MiniRocket cosine", **retrieval_scores(C, labels),
-                 "ms_per_query": dt / n * 1e3})
+    rows.append(
+        {"method": "MiniRocket cosine", **retrieval_scores(C, labels), "ms_per_query": dt / n * 1e3}
+    )
 
     # The job on the whole corpus, from an empty database, then with nothing new.
     job = {}
     with tempfile.TemporaryDirectory() as d:
-        cmd = [sys.executable, "-m", "mocapdb", "run", args.data, "--db", f"{d}/j.duckdb",
-               "--model", "hdm05", "--labels", str(Path(args.data) / "hdm05" / "labels.csv"),
-               "--labels-source", "hdm05", "-q"]
+        cmd = [
+            sys.executable,
+            "-m",
+            "mocapdb",
+            "run",
+            args.data,
+            "--db",
+            f"{d}/j.duckdb",
+            "--model",
+            "hdm05",
+            "--labels",
+            str(Path(args.data) / "hdm05" / "labels.csv"),
+            "--labels-source",
+            "hdm05",
+            "-q",
+        ]
         for key in ("fresh_s", "rerun_s"):
             t = time.perf_counter()
             subprocess.run(cmd, check=True, capture_output=True)
             job[key] = time.perf_counter() - t
 
-    best = {k: max(rows, key=lambda r: r["map"] if k == "all" else
-                   (r["map"] if r["method"].startswith(k) else -1))
-            for k in ("strings", "improved", "1-NN DTW", "MiniRocket", "all")}
-    report = {"environment": environment(), "n_clips": n, "results": rows, "best": best,
-              "job": job}
+    best = {
+        k: max(
+            rows,
+            key=lambda r: (
+                r["map"] if k == "all" else (r["map"] if r["method"].startswith(k) else -1)
+            ),
+        )
+        for k in ("strings", "improved", "1-NN DTW", "MiniRocket", "all")
+    }
+    report = {"environment": environment(), "n_clips": n, "results": rows, "best": best, "job": job}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(report, indent=2))
     print(f"\nHDM05 retrieval, {n} clips, each against all others")
     print(f"{'method':44s} {'P@1':>6s} {'P@5':>6s} {'mAP':>6s} {'ms/query':>9s}")
     for r in rows:
-        print(f"{r['method']:44s} {r['p_at_1']:6.1%} {r['p_at_5']:6.1%} {r['map']:6.1%} "
-              f"{r['ms_per_query']:9.2f}")
-    print(f"\nmocapdb run on the whole corpus: fresh {job['fresh_s']:.1f} s, "
-          f"re-run {job['rerun_s']:.1f} s")
+        print(
+            f"{r['method']:44s} {r['p_at_1']:6.1%} {r['p_at_5']:6.1%} {r['map']:6.1%} "
+            f"{r['ms_per_query']:9.2f}"
+        )
+    print(
+        f"\nmocapdb run on the whole corpus: fresh {job['fresh_s']:.1f} s, "
+        f"re-run {job['rerun_s']:.1f} s"
+    )
     print(f"wrote {args.out}")
 
 

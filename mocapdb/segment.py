@@ -129,6 +129,7 @@ def _range_clipsets(frames, layout, reps, starts, ends):
 def segment_frames(est, method: str, ranger, frames, layout, fps: float) -> list[Segment]:
     """Labelled segments of one clip's raw frames (see the module's docstring)."""
     from mocapdb.models.clips import ClipSet
+
     n = len(frames)
     reps = [ranger.pose_representation, ranger.velocity_representation]
     computed = {r: features(frames, layout, r) for r in reps}
