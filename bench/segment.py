@@ -120,6 +120,11 @@ def main():
     ap.add_argument("--data", default=str(ROOT.parent / "shared" / "data"))
     ap.add_argument("--sequences", type=int, default=30)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--ranger-seeds",
+        default="1,2",
+        help="Further range-classifier seeds for the two-stage method (spread over seeds).",
+    )
     ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "segment.json"))
     args = ap.parse_args()
     tmp = tempfile.TemporaryDirectory()
@@ -174,11 +179,30 @@ def main():
             )
             r = results[-1]
             print(f"{set_name} {name}: {r['frame_accuracy']:.1%}", file=sys.stderr)
+
+    # The two-stage method's spread over range-classifier seeds (the model stays as it is).
+    spread = {"dev": [], "fresh": []}
+    for r in results:
+        if r["method"] == "two-stage":
+            spread[r["set"]].append(r["frame_accuracy"])
+    for seed in [int(x) for x in args.ranger_seeds.split(",") if x.strip()]:
+        other = RangeClassifier(random_state=seed)
+        other.fit(ds.subset(train), ds.labels[train], groups=ds.subjects[train])
+        for set_name, s in (("dev", 0), ("fresh", 1)):
+            accs = []
+            for raw, truth, bounds in sequences(ds, test_idx, frames, args.sequences, s):
+                segs = seg.segment_frames(est, "improved", other, raw, layout, FPS)
+                accs.append(score(_labels(segs, len(raw)), truth, bounds)[0])
+            spread[set_name].append(float(np.mean(accs)))
     report = {
         "environment": environment(),
         "sequences_per_set": args.sequences,
         "fit_seconds": fit,
         "results": results,
+        "two_stage_over_ranger_seeds": {
+            "seeds": [args.seed] + [int(x) for x in args.ranger_seeds.split(",") if x.strip()],
+            **spread,
+        },
         "goal_frame_accuracy": 0.9,
     }
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
@@ -191,6 +215,11 @@ def main():
             f"{r['set']:5s} {r['method']:12s} {r['frame_accuracy']:9.1%} "
             f"{r['worst_sequence_accuracy']:6.1%} {r['boundary_error_frames']:9.1f} "
             f"{r['median_boundary_error_frames']:6.1f} {r['seconds_per_sequence']:6.2f}"
+        )
+    for set_name, accs in spread.items():
+        print(
+            f"two-stage over {len(accs)} range-classifier seeds, {set_name}: "
+            f"mean {np.mean(accs):.1%}, min {np.min(accs):.1%}, max {np.max(accs):.1%}"
         )
     print(f"wrote {args.out}")
 

@@ -55,6 +55,10 @@ class RangeClassifier(ClassifierMixin, BaseEstimator):
         Mixes per training clip.
     min_frames : int, default 48
         Shortest crop.
+    n_codebooks : int, default 1
+        Independent codebook sets (see :class:`ImprovedClassifier`). One set: as accurate in
+        ``bench/segment.py`` as three (fresh set over seeds 0-2: 90.2-92.2% against 90.5%
+        for three, seeds 0-1), and a third of the histograms to score per candidate range.
     random_state : None, int or numpy.random.RandomState
 
     Attributes
@@ -82,6 +86,7 @@ class RangeClassifier(ClassifierMixin, BaseEstimator):
         n_crops=2,
         mix_ratio=0.5,
         min_frames=48,
+        n_codebooks=1,
         random_state=None,
     ):
         self.pose_representation = pose_representation
@@ -89,6 +94,7 @@ class RangeClassifier(ClassifierMixin, BaseEstimator):
         self.n_crops = n_crops
         self.mix_ratio = mix_ratio
         self.min_frames = min_frames
+        self.n_codebooks = n_codebooks
         self.random_state = random_state
 
     @property
@@ -118,6 +124,7 @@ class RangeClassifier(ClassifierMixin, BaseEstimator):
             pose_representation=self.pose_representation,
             velocity_representation=self.velocity_representation,
             kernels=("hellinger",),
+            n_codebooks=self.n_codebooks,
             random_state=int(rng.randint(0, 2**31 - 1)),
         )
         self.clf_.fit(A, ya, groups=ga if groups is not None else None)
