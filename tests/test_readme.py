@@ -57,3 +57,14 @@ def test_readme_sql_runs_and_returns_rows(labelled_db, i):
     rows = labelled_db.execute(sql).fetchall()
     if "ingest_failures" not in sql:  # the real corpus ingests without failures
         assert rows, sql
+
+
+def test_the_range_classifier_is_not_a_labelling_model(labelled_db):
+    """The fixture's `hdm05:ranges` (trained for the segments above) refuses to label."""
+    from mocapdb.errors import ModelError
+
+    db = labelled_db.execute(
+        "SELECT path FROM duckdb_databases() WHERE database_name = current_database()"
+    ).fetchall()[0][0]
+    with pytest.raises(ModelError, match="range classifier the segmenter uses beside 'hdm05'"):
+        label_clips(labelled_db, db, "hdm05:ranges", ["13_30"])
