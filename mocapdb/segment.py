@@ -100,26 +100,26 @@ def cut_points(ranger, clip: ClipSet, n: int, fps: float) -> np.ndarray:
     length = (grid[j] - grid[i]).astype(np.float64)
     M = ranger.range_margins(clip, grid[i], grid[j])
     value = length * np.tanh(M).max(axis=1) + CUT_BONUS_S * fps
-    path = best_partition(len(grid), i, j, value)
-    if path is None:
-        return np.array([0, n])
+    path = best_partition(len(grid), i, j, value)  # never None: 0 -> n is a candidate
     return np.r_[grid[i[path]], n]
 
 
-def _range_clipsets(frames, layout, reps, starts, ends):
-    """The clips ``frames[a:b]`` for every range, as a ClipSet per batch: uncentred
-    features are computed once and sliced; centred ones subtract each range's mean."""
+def _uncentred(rep) -> str:
+    return str(dataclasses.replace(Representation.parse(rep), center=False))
+
+
+def _range_clipsets(uncentred, reps, starts, ends):
+    """The clips ``frames[a:b]`` for every range, as a ClipSet per batch, from the clip's
+    ``uncentred`` features (name -> (X, parts)): sliced, and for a centred representation
+    less each range's mean."""
     from mocapdb.models.clips import ClipSet  # scikit-learn loads only when segmenting
 
     reps = [Representation.parse(r) for r in reps]
-    base, parts = {}, {}
-    for r in reps:
-        X, p = features(frames, layout, dataclasses.replace(r, center=False))
-        base[str(r)], parts[str(r)] = X, p
+    parts = {str(r): uncentred[_uncentred(r)][1] for r in reps}
     for k in range(0, len(starts), _BATCH):
         feats = {}
         for r in reps:
-            X = base[str(r)]
+            X = uncentred[_uncentred(r)][0]
             batch = zip(starts[k : k + _BATCH], ends[k : k + _BATCH], strict=True)
             sl = [X[a:b] for a, b in batch]
             feats[str(r)] = [x - x.mean(axis=0) for x in sl] if r.center else sl
@@ -129,13 +129,19 @@ def _range_clipsets(frames, layout, reps, starts, ends):
 def segment_frames(est, method: str, ranger, frames, layout, fps: float) -> list[Segment]:
     """Labelled segments of one clip's raw frames (see the module's docstring)."""
     from mocapdb.models.clips import ClipSet
+    from mocapdb.train import representations_of
 
     n = len(frames)
-    reps = [ranger.pose_representation, ranger.velocity_representation]
-    computed = {r: features(frames, layout, r) for r in reps}
+    use_model = method == "improved" and list(est.classes_) == list(ranger.classes_)
+    model_reps = representations_of(est) if use_model else []
+    # Each uncentred representation once: the range classifier's are those the model's
+    # centred ones are sliced from, so one features() call serves both.
+    names = {_uncentred(r) for r in [*representations_of(ranger), *model_reps]}
+    uncentred = {r: features(frames, layout, r) for r in names}
+    ranger_reps = {r: uncentred[_uncentred(r)] for r in representations_of(ranger)}
     clip = ClipSet(
-        {r: [X] for r, (X, _) in computed.items()},
-        {r: p for r, (_, p) in computed.items()},
+        {r: [X] for r, (X, _) in ranger_reps.items()},
+        {r: p for r, (_, p) in ranger_reps.items()},
         np.array([0]),
     )
     cuts = cut_points(ranger, clip, n, fps)
@@ -146,16 +152,12 @@ def segment_frames(est, method: str, ranger, frames, layout, fps: float) -> list
     a, b = cuts[i], cuts[j]
     margin = ranger.range_margins(clip, a, b)
     score = np.tanh(margin)
-    if method == "improved" and list(est.classes_) == list(ranger.classes_):
-        from mocapdb.train import representations_of
-
-        ranges = _range_clipsets(frames, layout, representations_of(est), a, b)
+    if use_model:
+        ranges = _range_clipsets(uncentred, model_reps, a, b)
         margin = np.vstack([est.class_margins(cs) for cs in ranges])  # the model's own
         score = score + np.tanh(margin)
     value = (b - a) * score.max(axis=1) - PENALTY_S * fps
-    path = best_partition(len(cuts), i, j, value)
-    if path is None:  # cannot happen (consecutive cuts are always candidates); be safe
-        path = [int(np.flatnonzero((i == 0) & (j == len(cuts) - 1))[0])]
+    path = best_partition(len(cuts), i, j, value)  # never None: consecutive cuts are kept
     label = score.argmax(axis=1)
     confidence = 1.0 / (1.0 + np.exp(-2.0 * margin))  # as the predictions table's
     out: list[Segment] = []
