@@ -17,8 +17,6 @@ at most every 2 s, as the TSVQ trees are).
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pyarrow as pa
 
@@ -26,7 +24,6 @@ from .register import udf
 from .tsvq_udf import TreeCache
 
 _TYPE = "STRUCT(clip_id VARCHAR, first_frame INTEGER, last_frame INTEGER, length INTEGER)[]"
-_RECHECK_SECONDS = 2.0
 _MIN_LENGTH = 3
 
 
@@ -38,23 +35,19 @@ class IndexCache(TreeCache):
         from mocapdb.errors import MocapdbError
         from mocapdb.subclips import load_index
 
-        key = (codebook_id, level)
-        hit = self.trees.get(key)
-        now = time.monotonic()
-        if hit is not None and now - hit[1] < _RECHECK_SECONDS:
-            return hit[2]
-        reader = self._reader()
-        params = {"codebook_id": codebook_id, "level": level}
-        stamp = sqlfiles.run(reader, "retrieval.sql", "subclip_built_at", params)[0][0]
-        if stamp is None:
-            raise MocapdbError(
-                f"no sub-clip index for codebook {codebook_id!r} at level {level} "
-                "(`mocapdb run` builds it, or `mocapdb subclip` once)"
-            )
-        if hit is None or hit[0] != stamp:
-            hit = (stamp, now, load_index(reader, codebook_id, level))
-        self.trees[key] = (hit[0], now, hit[2])
-        return hit[2]
+        def stamp_of(reader):
+            params = {"codebook_id": codebook_id, "level": level}
+            stamp = sqlfiles.run(reader, "retrieval.sql", "subclip_built_at", params)[0][0]
+            if stamp is None:
+                raise MocapdbError(
+                    f"no sub-clip index for codebook {codebook_id!r} at level {level} "
+                    "(`mocapdb run` builds it, or `mocapdb subclip` once)"
+                )
+            return stamp
+
+        return self.cached(
+            (codebook_id, level), stamp_of, lambda reader: load_index(reader, codebook_id, level)
+        )
 
 
 @udf(

@@ -39,19 +39,21 @@ _RECHECK_SECONDS = 2.0
 def invalidate(codebook_id: str) -> None:
     """Forget cached trees of ``codebook_id`` (called when a set is stored)."""
     for cache in list(_CACHES):
-        cache.trees = {k: v for k, v in cache.trees.items() if k[0] != codebook_id}
+        cache.entries = {k: v for k, v in cache.entries.items() if k[0] != codebook_id}
 
 
 class TreeCache:
-    """Trees of one connection by (codebook_id, part), reloaded if the set was refitted."""
+    """Trees of one connection by (codebook_id, part), reloaded if the set was refitted;
+    :meth:`cached` serves other stamped tables the same way (the sub-clip index)."""
 
     def __init__(self, con):
         self.cursor = con.cursor()
-        rows = con.execute("SELECT path FROM duckdb_databases() "
-                           "WHERE database_name = current_database()").fetchall()
+        rows = con.execute(
+            "SELECT path FROM duckdb_databases() WHERE database_name = current_database()"
+        ).fetchall()
         self.path = rows[0][0] if rows and rows[0][0] else None
-        # (codebook_id, part) -> (created_at, checked at (monotonic s), tree)
-        self.trees: dict[tuple[str, str], tuple[object, float, TSVQTree]] = {}
+        # key, e.g. (codebook_id, part) -> (stamp, checked at (monotonic s), value)
+        self.entries: dict[tuple, tuple[object, float, object]] = {}
         _CACHES.add(self)
 
     def _reader(self):
@@ -65,26 +67,36 @@ class TreeCache:
             self.cursor = duckdb.connect(self.path)
         return self.cursor
 
-    def get(self, codebook_id: str, part: str) -> TSVQTree:
-        key = (codebook_id, part)
-        hit = self.trees.get(key)
+    def cached(self, key, stamp_of, load):
+        """The value under ``key``: ``load(reader)``, kept while ``stamp_of(reader)`` (which
+        raises for a missing source) returns the same stamp, checked at most every
+        ``_RECHECK_SECONDS``."""
+        hit = self.entries.get(key)
         now = time.monotonic()
         if hit is not None and now - hit[1] < _RECHECK_SECONDS:
             return hit[2]
         reader = self._reader()
-        stamp = reader.execute(
-            "SELECT created_at FROM codebook_sets WHERE codebook_id = ?", [codebook_id]
-        ).fetchall()
-        if not stamp:
-            raise CodebookError(f"codebook {codebook_id!r} does not exist (see codebook_sets)")
-        if hit is not None and hit[0] == stamp[0][0]:
-            self.trees[key] = (hit[0], now, hit[2])
-            return hit[2]
-        from mocapdb.codebooks import load_tree  # the glue layer owns the table format
+        stamp = stamp_of(reader)
+        if hit is None or hit[0] != stamp:
+            hit = (stamp, now, load(reader))
+        self.entries[key] = (hit[0], now, hit[2])
+        return hit[2]
 
-        tree = load_tree(reader, codebook_id, part)
-        self.trees[key] = (stamp[0][0], now, tree)
-        return tree
+    def get(self, codebook_id: str, part: str) -> TSVQTree:
+        def stamp_of(reader):
+            rows = reader.execute(
+                "SELECT created_at FROM codebook_sets WHERE codebook_id = ?", [codebook_id]
+            ).fetchall()
+            if not rows:
+                raise CodebookError(f"codebook {codebook_id!r} does not exist (see codebook_sets)")
+            return rows[0][0]
+
+        def load(reader):
+            from mocapdb.codebooks import load_tree  # the glue layer owns the table format
+
+            return load_tree(reader, codebook_id, part)
+
+        return self.cached((codebook_id, part), stamp_of, load)
 
 
 def _vectors(arr: pa.ChunkedArray, dim: int, codebook_id: str, part: str) -> np.ndarray:
