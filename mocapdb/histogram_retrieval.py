@@ -20,7 +20,7 @@ import numpy as np
 from mocapdb import sqlfiles
 from mocapdb.dataset import Dataset
 from mocapdb.errors import MocapdbError
-from mocapdb.retrieval import is_file_query, read_query_file
+from mocapdb.retrieval import is_file_query, read_query_file, top_k
 from mocapdb.udfs.features import features
 
 
@@ -64,12 +64,7 @@ def similar_by_model(con, db_path, model: str, query, *, k: int = 10, asf=None):
     else:
         raise MocapdbError(f"{query!r} is neither a clip of the corpus nor an AMC file")
     affinity = corpus @ q
-    order = np.lexsort((np.array(ids), -affinity))
-    hits: list[ModelHit] = []
-    for i in order:
-        if ids[i] == skip:
-            continue
-        hits.append(ModelHit(ids[i], len(hits) + 1, float(affinity[i])))
-        if len(hits) == k:
-            break
-    return hits
+    return [
+        ModelHit(ids[i], rank, float(affinity[i]))
+        for rank, i in enumerate(top_k(ids, affinity, skip, k), start=1)
+    ]

@@ -112,24 +112,17 @@ def similar(
     else:
         raise MocapdbError(f"{query!r} is neither a clip of the corpus nor an AMC file")
     res = similarity_many(q, strings)
-    order = np.lexsort((np.array(ids), -getattr(res, measure)))
-    hits = []
-    for i in order:
-        if ids[i] == skip:
-            continue
-        hits.append(
-            Hit(
-                ids[i],
-                len(hits) + 1,
-                float(res.srp[i]),
-                float(res.mlm[i]),
-                int(res.l[i]),
-                int(res.t[i]),
-            )
-        )
-        if len(hits) == k:
-            break
-    return hits
+    return [
+        Hit(ids[i], rank, float(res.srp[i]), float(res.mlm[i]), int(res.l[i]), int(res.t[i]))
+        for rank, i in enumerate(top_k(ids, getattr(res, measure), skip, k), start=1)
+    ]
+
+
+def top_k(ids: list[str], score: np.ndarray, skip: str | None, k: int) -> list[int]:
+    """Indices of the ``k`` highest scores, best first, ties by clip id, ``skip`` left out
+    (a clip is never its own neighbour)."""
+    order = np.lexsort((np.array(ids), -np.asarray(score)))
+    return [int(i) for i in order if ids[i] != skip][:k]
 
 
 def refresh_neighbors(
