@@ -34,12 +34,11 @@ import numpy as np  # noqa: E402
 from common import environment  # noqa: E402
 from mocapdb.ingest.job import ingest  # noqa: E402
 from mocapdb.models.ranges import RangeClassifier  # noqa: E402
-from mocapdb.udfs.features import features  # noqa: E402
 
 import mocapdb  # noqa: E402
 from mocapdb import segment as seg  # noqa: E402
 from mocapdb.corpus import Layouts, load_frames  # noqa: E402
-from mocapdb.dataset import Dataset, load_dataset  # noqa: E402
+from mocapdb.dataset import frames_dataset, load_dataset  # noqa: E402
 from mocapdb.labels import import_labels  # noqa: E402
 from mocapdb.train import build_estimator, representations_of  # noqa: E402
 
@@ -54,11 +53,8 @@ def windowed(est, frames, layout, reps, window_s=1.0, hop_s=0.25, min_s=0.5):
     if starts[-1] != max(n - w, 0):
         starts = np.append(starts, max(n - w, 0))
     ends = np.minimum(starts + w, n)
-    spans = list(zip(starts, ends, strict=True))
-    feats = {r: [features(frames[a:b], layout, r)[0] for a, b in spans] for r in reps}
-    parts = {r: features(frames[:8], layout, r)[1] for r in reps}
-    ids = np.array([str(a) for a in starts])
-    soft = est.predict_scores(Dataset(ids, ids, ids, feats, parts))[1]
+    windows = [frames[a:b] for a, b in zip(starts, ends, strict=True)]
+    soft = est.predict_scores(frames_dataset(windows, layout, reps, starts.astype(str)))[1]
     acc = np.zeros((n + 1, soft.shape[1]))
     np.add.at(acc, starts, soft)
     np.add.at(acc, ends, -soft)

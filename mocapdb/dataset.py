@@ -95,3 +95,18 @@ def load_dataset(
         parts,
         raw,
     )
+
+
+def frames_dataset(frames, layout, representations, clip_ids) -> Dataset:
+    """Features of one or more raw frame arrays that are not clips of the database (a query
+    file, windows of a clip), all with one skeleton layout; no subjects, no labels."""
+    if not len(frames):
+        raise ValueError("'frames' must hold at least one frame array")
+    ids = np.asarray(clip_ids)
+    feats, parts = {}, {}
+    for r in representations:
+        computed = [features(f, layout, r) for f in frames]
+        feats[r] = [X for X, _ in computed]
+        parts[r] = computed[0][1]
+    blank = np.array([""] * len(ids))
+    return Dataset(ids, blank, blank, feats, parts)

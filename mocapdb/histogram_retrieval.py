@@ -18,10 +18,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from mocapdb import sqlfiles
-from mocapdb.dataset import Dataset
+from mocapdb.dataset import frames_dataset
 from mocapdb.errors import MocapdbError
 from mocapdb.retrieval import is_file_query, read_query_file, top_k
-from mocapdb.udfs.features import features
 
 
 @dataclass(frozen=True)
@@ -52,14 +51,7 @@ def similar_by_model(con, db_path, model: str, query, *, k: int = 10, asf=None):
         q, skip = corpus[ids.index(query)], query
     elif is_file_query(query):
         values, layout = read_query_file(query, asf)
-        computed = {r: features(values, layout, r) for r in reps}
-        one = Dataset(
-            np.array(["query"]),
-            np.array([""]),
-            np.array([""]),
-            {r: [X] for r, (X, _) in computed.items()},
-            {r: p for r, (_, p) in computed.items()},
-        )
+        one = frames_dataset([values], layout, reps, ["query"])
         q, skip = unit_roots(est.transform(one))[0].astype(np.float32), None
     else:
         raise MocapdbError(f"{query!r} is neither a clip of the corpus nor an AMC file")
