@@ -17,7 +17,7 @@ import pyarrow as pa
 
 from mocapdb import sqlfiles
 from mocapdb.corpus import Layouts, clip_subjects, clips_from_query, load_frames
-from mocapdb.db import staged, transaction
+from mocapdb.db import one_row, staged, transaction
 from mocapdb.errors import CodebookError
 from mocapdb.udfs.features import Representation, features
 from mocapdb.udfs.tsvq import TSVQTree, fit_tsvq
@@ -179,17 +179,14 @@ def store_codebooks(con, row: dict, trees: dict[str, TSVQTree]) -> None:
 
 
 def codebook_set(con, codebook_id: str) -> dict:
-    rows = con.execute(
-        "SELECT * FROM codebook_sets WHERE codebook_id = ?", [codebook_id]
-    ).fetchall()
-    if not rows:
+    row = one_row(con, "SELECT * FROM codebook_sets WHERE codebook_id = ?", [codebook_id])
+    if row is None:
         known = [r[0] for r in con.execute("SELECT codebook_id FROM codebook_sets").fetchall()]
         raise CodebookError(
             f"codebook {codebook_id!r} does not exist"
             + (f" (known: {', '.join(known)})" if known else " (run `mocapdb codebook fit` first)")
         )
-    cols = [d[0] for d in con.execute("SELECT * FROM codebook_sets LIMIT 0").description]
-    return dict(zip(cols, rows[0], strict=True))
+    return row
 
 
 def load_tree(con, codebook_id: str, part: str) -> TSVQTree:

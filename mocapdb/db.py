@@ -53,6 +53,13 @@ def connect(path=MEMORY, *, read_only: bool = False) -> duckdb.DuckDBPyConnectio
     return con
 
 
+def one_row(con: duckdb.DuckDBPyConnection, sql: str, params=()) -> dict | None:
+    """The first row of a query as {column: value}, or None when it returns no row."""
+    cur = con.execute(sql, params)
+    row = cur.fetchone()
+    return None if row is None else dict(zip([d[0] for d in cur.description], row, strict=True))
+
+
 def frames_dir(con: duckdb.DuckDBPyConnection) -> Path:
     """The folder that holds this database's frame Parquet files."""
     row = con.execute("SELECT value FROM meta WHERE key = 'frames_dir'").fetchall()

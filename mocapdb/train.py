@@ -21,7 +21,7 @@ import pyarrow as pa
 from mocapdb import artifacts, sqlfiles
 from mocapdb.codebooks import store_codebooks
 from mocapdb.dataset import load_dataset
-from mocapdb.db import staged, transaction
+from mocapdb.db import one_row, staged, transaction
 from mocapdb.errors import ModelError
 
 METHODS = ("improved", "D", "C", "B", "A")
@@ -173,15 +173,13 @@ def train_model(
 
 def load_model(con, db_path, model: str):
     """(models row as a dict, the fitted estimator), the artifact checked by sha256."""
-    rows = con.execute("SELECT * FROM models WHERE model = ?", [model]).fetchall()
-    if not rows:
+    row = one_row(con, "SELECT * FROM models WHERE model = ?", [model])
+    if row is None:
         known = [r[0] for r in con.execute("SELECT model FROM models ORDER BY 1").fetchall()]
         raise ModelError(
             f"no model {model!r}"
             + (f" (known: {', '.join(known)})" if known else " (run `mocapdb train` first)")
         )
-    cols = [d[0] for d in con.execute("SELECT * FROM models LIMIT 0").description]
-    row = dict(zip(cols, rows[0], strict=True))
     est = artifacts.load(
         artifacts.models_dir(db_path), row["artifact_file"], row["artifact_sha256"]
     )
