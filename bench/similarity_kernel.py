@@ -31,6 +31,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 from common import environment  # noqa: E402  (bench/common.py)
+from synthetic import chunk_mosaic  # noqa: E402
 from mocapdb.udfs import similarity as sim  # noqa: E402
 
 PAPER_US_PER_PAIR = 500.0
@@ -65,16 +66,15 @@ def motion_strings(n, alphabet, rng, *, zipf=None, n_classes=10, proto_len=700, 
     for _ in range(n):
         length = int(rng.integers(50, 601))
         cls = int(rng.integers(n_classes))
-        parts, total = [], 0
-        while total < length + 20:
-            proto = protos[cls] if rng.random() < 0.8 else protos[int(rng.integers(n_classes))]
-            size = int(rng.integers(5, 41))
-            start = int(rng.integers(0, proto.size - size))
-            parts.append(proto[start : start + size])
-            total += size
-        s = np.concatenate(parts)
-        hit = rng.random(s.size) < noise
-        s[hit] = rng.choice(alphabet, size=int(hit.sum()), p=weights)
+        s = chunk_mosaic(
+            protos,
+            length,
+            cls,
+            rng,
+            pad=20,
+            noise=noise,
+            draw=lambda k: rng.choice(alphabet, size=k, p=weights),
+        )
         s = s[np.r_[True, s[1:] != s[:-1]]]
         out.append(s[:length].astype(np.int64))
     return out

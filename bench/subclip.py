@@ -39,6 +39,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 from common import environment  # noqa: E402  (bench/common.py)
+from synthetic import chunk_mosaic  # noqa: E402
 from mocapdb.udfs.subclip import SubclipIndex, query_from_frames  # noqa: E402
 
 ALPHABET = 8192
@@ -62,16 +63,15 @@ def base_corpus(n_clips, rng, *, n_classes=12, proto_len=700, noise=0.05):
     for c in range(n_clips):
         length = int(rng.integers(50, 601))
         own = int(rng.integers(n_classes))
-        parts, total = [], 0
-        while total < length + 40:
-            proto = protos[own] if rng.random() < 0.8 else protos[int(rng.integers(n_classes))]
-            size = int(rng.integers(5, 41))
-            start = int(rng.integers(0, proto.size - size))
-            parts.append(proto[start : start + size])
-            total += size
-        s = np.concatenate(parts)
-        hit = rng.random(s.size) < noise
-        s[hit] = rng.integers(0, ALPHABET, size=int(hit.sum()))
+        s = chunk_mosaic(
+            protos,
+            length,
+            own,
+            rng,
+            pad=40,
+            noise=noise,
+            draw=lambda k: rng.integers(0, ALPHABET, size=k),
+        )
         clips[f"c{c:03d}"] = with_runs(collapse(s)[:length], rng)
     return clips
 
