@@ -33,10 +33,10 @@ class ModelHit:
 def similar_by_model(con, db_path, model: str, query, *, k: int = 10, asf=None):
     """The ``k`` corpus clips whose histograms under ``model`` are closest to ``query``'s
     (a clip id, or an AMC file outside the corpus); a clip is never its own neighbour."""
-    from mocapdb.train import load_model, unit_roots
+    from mocapdb.train import load_model, model_row, unit_roots
 
-    row, est = load_model(con, db_path, model)
-    if not hasattr(est, "transform") or row["method"] != "improved":
+    row = model_row(con, model)  # the estimator is unpickled only to encode a file query
+    if row["method"] != "improved":
         raise MocapdbError(
             f"model {model!r} ({row['method']}) has no histogram representation to rank by; "
             "use an improved model, or rank by motion strings (without --model)"
@@ -52,6 +52,7 @@ def similar_by_model(con, db_path, model: str, query, *, k: int = 10, asf=None):
     elif is_file_query(query):
         values, layout = read_query_file(query, asf)
         one = frames_dataset([values], layout, reps, ["query"])
+        _, est = load_model(con, db_path, model)
         q, skip = unit_roots(est.transform(one))[0].astype(np.float32), None
     else:
         raise MocapdbError(f"{query!r} is neither a clip of the corpus nor an AMC file")

@@ -171,8 +171,8 @@ def train_model(
     )
 
 
-def load_model(con, db_path, model: str):
-    """(models row as a dict, the fitted estimator), the artifact checked by sha256."""
+def model_row(con, model: str) -> dict:
+    """A model's ``models`` row as a dict (its estimator not loaded)."""
     row = one_row(con, "SELECT * FROM models WHERE model = ?", [model])
     if row is None:
         known = [r[0] for r in con.execute("SELECT model FROM models ORDER BY 1").fetchall()]
@@ -180,6 +180,12 @@ def load_model(con, db_path, model: str):
             f"no model {model!r}"
             + (f" (known: {', '.join(known)})" if known else " (run `mocapdb train` first)")
         )
+    return row
+
+
+def load_model(con, db_path, model: str):
+    """(models row as a dict, the fitted estimator), the artifact checked by sha256."""
+    row = model_row(con, model)
     est = artifacts.load(
         artifacts.models_dir(db_path), row["artifact_file"], row["artifact_sha256"]
     )
