@@ -56,8 +56,8 @@ def connect(path=MEMORY, *, read_only: bool = False) -> duckdb.DuckDBPyConnectio
 def one_row(con: duckdb.DuckDBPyConnection, sql: str, params=()) -> dict | None:
     """The first row of a query as {column: value}, or None when it returns no row."""
     cur = con.execute(sql, params)
-    row = cur.fetchone()
-    return None if row is None else dict(zip([d[0] for d in cur.description], row, strict=True))
+    rows = cur.fetchall()  # not fetchone(): an unfinished result blocks the connection
+    return dict(zip([d[0] for d in cur.description], rows[0], strict=True)) if rows else None
 
 
 def frames_dir(con: duckdb.DuckDBPyConnection) -> Path:
