@@ -7,11 +7,15 @@ nothing else.
 
 The folders are found one way: their paths are recorded in the ``meta`` table relative to the
 database's folder, so the database and its folders can be moved or copied together. The
-``frames`` view stored in the file reads them by that relative path (right for a plain DuckDB
-client started in the database's folder); a mocapdb connection shadows it with a temporary
-view on the absolute path, wherever it runs. An in-memory database keeps its folders in a
+``frames`` view stored in the file reads them by that relative path, which resolves in the
+database's folder: every mocapdb connection sets DuckDB's ``file_search_path`` to it, and a
+plain DuckDB client started there finds it too. An in-memory database keeps its folders in a
 temporary directory that is removed when it is closed (or at exit), never in the working
 directory.
+
+A writer keeps the database's writer lock (:mod:`mocapdb.writer_lock`) while it is open, and
+may close its connection between transactions (:meth:`Corpus.release`) so that readers in
+other processes get in; the next statement reopens it.
 
 Each database claims its folders with a marker file holding its id, so two databases can
 never share (and sweep) one frames folder: opening a database whose recorded folder belongs
@@ -35,6 +39,7 @@ import duckdb
 from mocapdb import sql, stored
 from mocapdb.errors import DatabaseLockedError, MocapdbError
 from mocapdb.udfs.register import register_all
+from mocapdb.writer_lock import WriterLock
 
 MEMORY = ":memory:"
 _OWNER_FILE = ".mocapdb-owner"
@@ -42,6 +47,9 @@ _SAFE = re.compile(r"[^A-Za-z0-9._-]")
 # Folders of a new database: beside the file, named after the whole file name, so that
 # ``mocap.duckdb`` and ``mocap.db`` in one folder never share one.
 _FOLDERS = {"frames_dir": "frames", "models_dir": "models"}
+# How long a released writer waits for readers to let go of the file when it reopens it:
+# readers hold it for one query or request (milliseconds to seconds).
+REOPEN_WAIT_S = 60.0
 
 
 class Corpus:
@@ -59,12 +67,44 @@ class Corpus:
     """
 
     def __init__(self, con: duckdb.DuckDBPyConnection, path: Path | None, read_only: bool):
-        self.con = con
+        self._con: duckdb.DuckDBPyConnection | None = con
         self.path = path
         self.read_only = read_only
-        self.q = sql.bind(con)
         self._tmp: str | None = None
         self._folders: dict[str, Path] = {}
+        self._busy = 0  # open transactions and staged blocks: no release inside them
+        self._writer_lock: WriterLock | None = None
+        self._closed = False
+
+    # -- the connection -------------------------------------------------------------------
+
+    @property
+    def con(self) -> duckdb.DuckDBPyConnection:
+        """The DuckDB connection, reopened if :meth:`release` closed it."""
+        if self._con is None:
+            if self._closed:
+                raise MocapdbError(f"database {self.path or MEMORY} was closed")
+            self._con = _reopen(self)
+        return self._con
+
+    @property
+    def q(self) -> sql.Bound:
+        return sql.bind(self.con)
+
+    def release(self) -> None:
+        """Close the DuckDB connection until it is next used.
+
+        DuckDB lets no other process open a file that one process has open for writing, not
+        even to read it. A long job calls this between its short transactions, so that
+        readers (`mocapdb query`, the viewer, a notebook) get in; the next statement reopens
+        the file (waiting up to ``REOPEN_WAIT_S`` for those readers to finish). The job's
+        claim on the database, its writer lock, is kept: a second writer still fails at
+        once. Nothing to do in memory, or inside a transaction or a staged block.
+        """
+        if self.path is None or self._busy or self._con is None:
+            return
+        con, self._con = self._con, None
+        con.close()
 
     # -- what a user's SQL needs ----------------------------------------------------------
 
@@ -104,25 +144,33 @@ class Corpus:
     def transaction(self):
         """One DuckDB transaction: committed if the block ends, rolled back if it raises."""
         self._writable()
-        self.con.begin()
+        con = self.con
+        con.begin()
+        self._busy += 1
         try:
             yield self
         except BaseException:
-            self.con.rollback()
+            con.rollback()
             raise
-        self.con.commit()
+        else:
+            con.commit()
+        finally:
+            self._busy -= 1
 
     @contextmanager
     def staged(self, **tables):
         """Arrow tables visible to SQL under their keyword names for the duration of the
         block (the named statements read ``staged_*`` relations)."""
+        con = self.con
         for name, table in tables.items():
-            self.con.register(name, table)
+            con.register(name, table)
+        self._busy += 1
         try:
             yield self
         finally:
+            self._busy -= 1
             for name in tables:
-                self.con.unregister(name)
+                con.unregister(name)
 
     def refresh_frames_view(self) -> None:
         """(Re)create the ``frames`` view over the Parquet files (a reader cannot, and
@@ -145,9 +193,15 @@ class Corpus:
     # -- life cycle -----------------------------------------------------------------------
 
     def close(self) -> None:
+        self._closed = True
         try:
-            self.con.close()
+            if self._con is not None:
+                self._con.close()
+                self._con = None
         finally:
+            if self._writer_lock is not None:
+                self._writer_lock.release()
+                self._writer_lock = None
             if self._tmp is not None:
                 shutil.rmtree(self._tmp, ignore_errors=True)
                 self._tmp = None
@@ -175,13 +229,19 @@ def connect(path=MEMORY, *, read_only: bool = False, wait_s: float = 0.0) -> Cor
     read_only : bool
         Open without writing (several readers may share a file). The database must exist.
     wait_s : float
-        While another process holds the file for writing, retry for up to this long (with
-        a growing pause) before giving up with DatabaseLockedError.
+        While another process has the file open (DuckDB's lock: a writer locks out readers,
+        a reader a writer), retry for up to this long (with a growing pause) before giving
+        up with DatabaseLockedError.
+
+    A read-write open of a file also takes the database's writer lock
+    (:mod:`mocapdb.writer_lock`) until the Corpus is closed, at once or not at all: a second
+    writer never queues, even while the first has released the file to its readers.
 
     Raises
     ------
     DatabaseLockedError
-        Another process has the file open for writing.
+        Another process is writing the database (holds its writer lock), or has the file
+        open for longer than ``wait_s``.
     MocapdbError
         The file is not a database, a read-only open of a missing file, or folders that
         another database claims.
@@ -200,8 +260,18 @@ def connect(path=MEMORY, *, read_only: bool = False, wait_s: float = 0.0) -> Cor
             file.parent.mkdir(parents=True, exist_ok=True)
         except OSError as e:
             raise MocapdbError(f"cannot create the folder of {path}: {e.strerror or e}") from e
-    con = _open_waiting(MEMORY if memory else str(file), path, read_only, wait_s)
+    # The writer lock first: a second writer is refused at once, whatever DuckDB's lock says
+    # (the first may have released the file for its readers); then DuckDB's own lock, which
+    # a reader may hold for a moment.
+    writer_lock = WriterLock(file).acquire() if file is not None and not read_only else None
+    try:
+        con = _open_waiting(MEMORY if memory else str(file), path, read_only, wait_s)
+    except BaseException:
+        if writer_lock is not None:
+            writer_lock.release()
+        raise
     corpus = Corpus(con, file, read_only)
+    corpus._writer_lock = writer_lock
     try:
         if memory:
             corpus._tmp = tempfile.mkdtemp(prefix="mocapdb-")
@@ -217,15 +287,31 @@ def connect(path=MEMORY, *, read_only: bool = False, wait_s: float = 0.0) -> Cor
                 "once for writing (e.g. `mocapdb ingest` or `mocapdb run`) to upgrade it"
             )
         _find_folders(corpus)
-        # Relative paths (the stored frames view's glob) resolve in the database's folder
-        # first; the working directory is still searched after it.
-        corpus.q.database.set_file_search_path.format(folder=sql.literal(str(corpus.db_dir)))()
+        _configure(con, corpus.db_dir)
         corpus.refresh_frames_view()
-        register_all(con, loaders=_loaders())
     except BaseException:
         corpus.close()
         raise
     return corpus
+
+
+def _configure(con: duckdb.DuckDBPyConnection, db_dir: Path) -> None:
+    """What every connection of a Corpus needs beyond the file itself."""
+    # Relative paths (the stored frames view's glob) resolve in the database's folder
+    # first; the working directory is still searched after it.
+    sql.bind(con).database.set_file_search_path.format(folder=sql.literal(str(db_dir)))()
+    register_all(con, loaders=_loaders())
+
+
+def _reopen(corpus: Corpus) -> duckdb.DuckDBPyConnection:
+    """A released Corpus's connection, opened again as :func:`connect` left it."""
+    con = _open_waiting(str(corpus.path), corpus.path, corpus.read_only, REOPEN_WAIT_S)
+    try:
+        _configure(con, corpus.db_dir)
+    except BaseException:
+        con.close()
+        raise
+    return con
 
 
 def _open_waiting(target: str, path, read_only: bool, wait_s: float):

@@ -10,7 +10,7 @@ Layers, bottom up (a module may import a lower layer, or its own group):
     0  mocapdb.errors, mocapdb.sql
     1  mocapdb.kernels
     2  mocapdb.ingest, mocapdb.models, mocapdb.udfs
-    3  mocapdb.corpus, mocapdb.stored, mocapdb.artifacts, mocapdb.plots   (the glue)
+    3  mocapdb.corpus, mocapdb.writer_lock, mocapdb.stored, mocapdb.artifacts, mocapdb.plots
     4  mocapdb.pipeline
     5  mocapdb.viewer
     6  mocapdb.cli
@@ -39,7 +39,17 @@ LAYERS = [
     (2, "ingest", ("mocapdb.ingest",)),
     (2, "models", ("mocapdb.models",)),
     (2, "udfs", ("mocapdb.udfs",)),
-    (3, "glue", ("mocapdb.corpus", "mocapdb.stored", "mocapdb.artifacts", "mocapdb.plots")),
+    (
+        3,
+        "glue",
+        (
+            "mocapdb.corpus",
+            "mocapdb.writer_lock",
+            "mocapdb.stored",
+            "mocapdb.artifacts",
+            "mocapdb.plots",
+        ),
+    ),
     (4, "pipeline", ("mocapdb.pipeline",)),
     (5, "viewer", ("mocapdb.viewer",)),
     (6, "cli", ("mocapdb.cli",)),

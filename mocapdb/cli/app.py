@@ -78,9 +78,10 @@ def _one_line(e: BaseException) -> str:
 def open_corpus(db_path: str, *, read_only: bool = False):
     """The Corpus of ``--db``, closed at the end of the block. Read-only commands do not
     create a database: a missing file is an error."""
-    # A reader waits a little for a writer's short transaction; a writer fails at once (a
-    # second cron run must not queue behind the first).
-    corpus: Corpus = connect(db_path, read_only=read_only, wait_s=READER_WAIT_S if read_only else 0)
+    # Both wait a little for the file (a writer's short transaction, a reader's query); a
+    # second writer still fails at once on the writer lock (a second cron run must not queue
+    # behind the first).
+    corpus: Corpus = connect(db_path, read_only=read_only, wait_s=READER_WAIT_S)
     try:
         yield corpus
     finally:

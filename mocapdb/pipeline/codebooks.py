@@ -95,6 +95,7 @@ def fit_codebooks(
             f"features: {X.shape[0]:,} frames x {X.shape[1]} columns "
             f"({time.perf_counter() - t0:.1f} s)"
         )
+    corpus.release()  # the fit reads only ``X``: readers may open the file meanwhile
     trees = {}
     for k, part in enumerate(params.parts):
         t = time.perf_counter()

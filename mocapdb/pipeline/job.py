@@ -13,8 +13,10 @@ run finds the unfinished work by the same queries):
    of them longer than ``SEGMENT_MIN_S`` seconds (mixed clips: frame ranges by label);
 5. refresh the neighbours table when anything changed.
 
-DuckDB's file lock is held for the whole job: a second run on the same database exits at
-once with "locked by another process".
+The job holds the database's writer lock (:mod:`mocapdb.writer_lock`) from start to end: a
+second run on the same database exits at once with "locked by another process". DuckDB's
+file lock it holds only while it reads or commits: between steps and batches it closes the
+file (:meth:`mocapdb.Corpus.release`), so queries, the viewer and notebooks get in.
 """
 
 from __future__ import annotations
@@ -105,21 +107,30 @@ def run_job(
         representation,
     )
     rep = JobReport()
+    # Between steps (and between the batches inside them) the job closes its connection,
+    # so readers in other processes get in; it keeps its writer lock throughout.
     _ingest(corpus, sources, rep, progress, verify)
+    corpus.release()
     skip = _invalid_clips(corpus, rep, progress)
     _train_if_missing(corpus, spec, rep, progress)
+    corpus.release()
     _fit_string_codebook_if_missing(corpus, spec, rep, progress)
+    corpus.release()
     _train_ranges_if_missing(corpus, spec, rep, progress)
+    corpus.release()
     skip |= _other_layouts(corpus, model, rep, progress)
     usable = [c for c in all_clips(corpus) if c not in skip]
     enc = encode_clips(corpus, string_codebook(model), usable, only_new=True, histogram_levels=[1])
     rep.say(f"encode: {enc.clips} clips" if enc.clips else "encode: nothing new", progress)
+    corpus.release()
     # Segments before labels: a kill between the two leaves the clip unlabelled, so both
     # steps are redone; and long clips without segments (however they got so) get them.
     with Executor(executor) as workers:
         _segment_long_clips(corpus, model, skip, rep, progress, workers)
     _label_new_clips(corpus, model, skip, rep, progress)
+    corpus.release()
     _refresh_retrieval(corpus, model, enc.clips > 0, rep, progress)
+    corpus.release()
     rep.seconds = time.perf_counter() - t0
     return rep
 

@@ -100,6 +100,7 @@ def segment_clips(
         for clip in clip_ids
     ]
     executor = executor or Executor()
+    corpus.release()  # the workers read Parquet files and artefacts, not the database
     written, done = 0, 0
     results = executor.map(segment_task, tasks)
     pending: list[tuple[str, list[Segment]]] = []
@@ -129,4 +130,5 @@ def _commit(corpus: Corpus, model: str, done: list[tuple[str, list[Segment]]]) -
             corpus.q.models.replace_segments(model=model)
         else:
             corpus.q.models.delete_segments(model=model)
+    corpus.release()  # readers get in while the next clips are segmented
     return len(rows)

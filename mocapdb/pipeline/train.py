@@ -86,6 +86,7 @@ def train_model(
             f"{'' if labels_source is None else f' of source {labels_source!r}'} have "
             f"{len(classes)} ({', '.join(classes) or 'none'})"
         )
+    corpus.release()  # the fit reads only ``ds``: readers may open the file meanwhile
     t0 = time.perf_counter()
     # Inner CV by actor when there are several, so choices generalise to new actors.
     groups = ds.subjects if len(set(ds.subjects)) >= 3 else None

@@ -1,0 +1,139 @@
+"""Readers are never locked out: while `mocapdb run` works, other processes query the database.
+
+The job keeps its writer lock from start to end but closes DuckDB's file between its steps
+and batches (Corpus.release), so a read-only open waits at most for one short transaction.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+import mocapdb
+from mocapdb.cli.app import READER_WAIT_S
+from mocapdb.errors import DatabaseLockedError
+
+# Walk, run and jump clips with labels, and one long mixed clip (14_06) to segment.
+LABELLED = ("02_01", "02_02", "07_03", "09_06", "09_11", "13_11", "13_13", "13_19")
+LONG = "14_06"
+
+
+def small_corpus(data_dir, root):
+    """A folder of links to a few real CMU files: the job trains, segments and labels it."""
+    cmu = data_dir / "cmu"
+    (root / "amc").mkdir(parents=True)
+    (root / "asf").mkdir()
+    for clip in LABELLED:
+        (root / "amc" / f"{clip}.amc").symlink_to(cmu / "amc" / f"{clip}.amc")
+    (root / "amc" / f"{LONG}.amc").symlink_to(cmu / "extra" / "amc" / f"{LONG}.amc")
+    for subject in ("02", "07", "09", "13"):
+        (root / "asf" / f"{subject}.asf").symlink_to(cmu / "asf" / f"{subject}.asf")
+    (root / "asf" / "14.asf").symlink_to(cmu / "extra" / "asf" / "14.asf")
+    lines = (cmu / "labels.csv").read_text().splitlines()
+    keep = [lines[0]] + [row for row in lines[1:] if row.split(",")[0] in LABELLED]
+    (root / "labels.csv").write_text("\n".join(keep) + "\n")
+    return root
+
+
+class Poller(threading.Thread):
+    """Opens the database read-only, counts rows and closes it, again and again."""
+
+    def __init__(self, db):
+        super().__init__(daemon=True)
+        self.db, self.stop = db, threading.Event()
+        self.answers: list[tuple] = []
+        self.failures: list[str] = []
+
+    def run(self):
+        while not self.stop.is_set():
+            try:
+                corpus = mocapdb.connect(self.db, read_only=True, wait_s=READER_WAIT_S)
+            except DatabaseLockedError as e:
+                self.failures.append(str(e))
+                continue
+            try:
+                self.answers.append(
+                    corpus.execute(
+                        "SELECT (SELECT count(*) FROM clips), (SELECT count(*) FROM models),"
+                        " (SELECT count(*) FROM predictions)"
+                    ).fetchone()
+                )
+            finally:
+                corpus.close()
+            time.sleep(0.1)
+
+
+@pytest.mark.slow
+def test_queries_answer_while_the_job_runs(data_dir, tmp_path):
+    src = small_corpus(data_dir, tmp_path / "cmu")
+    db = tmp_path / "job.duckdb"
+    cmd = [sys.executable, "-m", "mocapdb", "run", str(src), "--db", str(db), "--model", "m"]
+    cmd += ["--labels", str(src / "labels.csv"), "--label-column", "category"]
+    job = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    poller = Poller(db)
+    try:
+        # Once the job has ingested, the database exists: poll until the job is done.
+        first = job.stderr.readline()
+        assert first.startswith("ingest:"), first + job.stderr.read()
+        poller.start()
+        rest = job.stderr.read()
+        assert job.wait(timeout=600) == 0, rest
+    finally:
+        poller.stop.set()
+        job.kill()
+        job.wait()
+    poller.join(timeout=60)
+    assert not poller.failures, poller.failures[:3]
+    # The readers saw the job at work (models appear, then predictions), not only its end.
+    assert len(poller.answers) >= 5
+    assert len(set(poller.answers)) >= 2, poller.answers[:5]
+    assert poller.answers[0][0] == len(LABELLED) + 1  # every clip committed by its ingest
+
+
+def test_a_second_writer_is_refused_while_the_first_has_released_the_file(tmp_path):
+    db = tmp_path / "w.duckdb"
+    holder = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import sys, time, mocapdb; c = mocapdb.connect(sys.argv[1]); c.release();"
+            " print('released', flush=True); time.sleep(30)",
+            str(db),
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert holder.stdout.readline().strip() == "released"
+        reader = mocapdb.connect(db, read_only=True)  # the file is free to read ...
+        assert reader.execute("SELECT count(*) FROM clips").fetchone() == (0,)
+        reader.close()
+        t = time.perf_counter()
+        with pytest.raises(DatabaseLockedError, match=r"locked by another process.*pid"):
+            mocapdb.connect(db)  # ... but not to write: at once, naming the holder
+        assert time.perf_counter() - t < READER_WAIT_S
+    finally:
+        holder.kill()
+        holder.wait()
+    again = mocapdb.connect(db)  # a killed writer leaves no stale lock
+    again.close()
+
+
+def test_a_released_corpus_reopens_on_its_next_statement(tmp_path):
+    corpus = mocapdb.connect(tmp_path / "r.duckdb")
+    corpus.release()
+    assert corpus.q.database.meta_value(key="frames_dir") is not None  # reopened
+    udfs = "SELECT count(*) FROM duckdb_functions() WHERE function_name = 'subclip_search'"
+    assert corpus.execute(udfs).fetchone() == (1,)  # registered on the new connection
+    with corpus.transaction():
+        corpus.release()  # a no-op inside a transaction: the transaction still commits
+        corpus.execute("INSERT INTO meta VALUES ('k', 'v')")
+    corpus.release()
+    assert corpus.q.database.meta_value(key="k") == "v"
+    corpus.close()
+    with pytest.raises(mocapdb.errors.MocapdbError, match="closed"):
+        corpus.execute("SELECT 1")
