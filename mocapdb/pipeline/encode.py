@@ -99,6 +99,7 @@ def encode_clips(
             histogram_levels,
             [p for p in string_parts if p in parts],
         )
+        corpus.release()  # between batches, readers may open the file
         report.clips += len(batch)
         report.frames += staged["_frames"]
         if progress:

@@ -250,7 +250,10 @@ class _Batch:
         self.forget_labels: list[str] = []
 
     def commit(self):
+        if not self.clips:
+            return
         commit_batch(self.db, self.clips, self.skeletons, self.forget_labels)
+        self.db.release()  # readers may open the file while the next files are parsed
         for f in self.obsolete:
             f.unlink(missing_ok=True)  # a replaced clip's old file, invisible since the commit
         for bucket, clip_id, n in self.done:

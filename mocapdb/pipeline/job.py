@@ -107,30 +107,24 @@ def run_job(
         representation,
     )
     rep = JobReport()
-    # Between steps (and between the batches inside them) the job closes its connection,
-    # so readers in other processes get in; it keeps its writer lock throughout.
+    # Each step closes the connection before its long computations and after each batch it
+    # commits (Corpus.release), so readers in other processes get in; a step with nothing
+    # to do keeps it (a reopen costs ~50 ms). The writer lock is held throughout.
     _ingest(corpus, sources, rep, progress, verify)
-    corpus.release()
     skip = _invalid_clips(corpus, rep, progress)
     _train_if_missing(corpus, spec, rep, progress)
-    corpus.release()
     _fit_string_codebook_if_missing(corpus, spec, rep, progress)
-    corpus.release()
     _train_ranges_if_missing(corpus, spec, rep, progress)
-    corpus.release()
     skip |= _other_layouts(corpus, model, rep, progress)
     usable = [c for c in all_clips(corpus) if c not in skip]
     enc = encode_clips(corpus, string_codebook(model), usable, only_new=True, histogram_levels=[1])
     rep.say(f"encode: {enc.clips} clips" if enc.clips else "encode: nothing new", progress)
-    corpus.release()
     # Segments before labels: a kill between the two leaves the clip unlabelled, so both
     # steps are redone; and long clips without segments (however they got so) get them.
     with Executor(executor) as workers:
         _segment_long_clips(corpus, model, skip, rep, progress, workers)
     _label_new_clips(corpus, model, skip, rep, progress)
-    corpus.release()
     _refresh_retrieval(corpus, model, enc.clips > 0, rep, progress)
-    corpus.release()
     rep.seconds = time.perf_counter() - t0
     return rep
 

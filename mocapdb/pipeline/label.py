@@ -46,6 +46,7 @@ def label_clips(corpus: Corpus, model: str, clip_ids=None, *, batch: int = 128) 
     counts: dict[str, int] = {}
     for i in range(0, len(clip_ids), batch):
         ds = load_dataset(corpus, row["representations"], clip_ids=list(clip_ids[i : i + batch]))
+        corpus.release()  # predicting reads only ``ds``: readers may open the file meanwhile
         p = kind.predict(est, ds)
         with (
             corpus.staged(
