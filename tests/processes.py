@@ -14,6 +14,7 @@ import subprocess
 import threading
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 
 def kill_when(
@@ -61,3 +62,17 @@ def files_at_least(folder, pattern: str, n: int) -> Callable[[list[str]], bool]:
 def line_starting(prefix: str) -> Callable[[list[str]], bool]:
     """Evidence: a stderr line that starts with ``prefix`` (a step of the job)."""
     return lambda lines: any(line.startswith(prefix) for line in list(lines))
+
+
+def worker_pids(parent: int) -> list[int]:
+    """Worker processes a ``spawn`` pool of ``parent`` started (not its resource tracker)."""
+    pids = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            ppid = int(stat.read_text().rsplit(")", 1)[1].split()[1])
+            cmdline = (stat.parent / "cmdline").read_bytes()
+        except (OSError, IndexError, ValueError):
+            continue  # gone meanwhile
+        if ppid == parent and b"spawn_main" in cmdline:
+            pids.append(int(stat.parent.name))
+    return sorted(pids)

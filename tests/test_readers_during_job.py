@@ -12,31 +12,11 @@ import threading
 import time
 
 import pytest
+from linked_corpus import LABELLED, LONG, job_command, linked_corpus
 
 import mocapdb
 from mocapdb.cli.app import READER_WAIT_S
 from mocapdb.errors import DatabaseLockedError
-
-# Walk, run and jump clips with labels, and one long mixed clip (14_06) to segment.
-LABELLED = ("02_01", "02_02", "07_03", "09_06", "09_11", "13_11", "13_13", "13_19")
-LONG = "14_06"
-
-
-def small_corpus(data_dir, root):
-    """A folder of links to a few real CMU files: the job trains, segments and labels it."""
-    cmu = data_dir / "cmu"
-    (root / "amc").mkdir(parents=True)
-    (root / "asf").mkdir()
-    for clip in LABELLED:
-        (root / "amc" / f"{clip}.amc").symlink_to(cmu / "amc" / f"{clip}.amc")
-    (root / "amc" / f"{LONG}.amc").symlink_to(cmu / "extra" / "amc" / f"{LONG}.amc")
-    for subject in ("02", "07", "09", "13"):
-        (root / "asf" / f"{subject}.asf").symlink_to(cmu / "asf" / f"{subject}.asf")
-    (root / "asf" / "14.asf").symlink_to(cmu / "extra" / "asf" / "14.asf")
-    lines = (cmu / "labels.csv").read_text().splitlines()
-    keep = [lines[0]] + [row for row in lines[1:] if row.split(",")[0] in LABELLED]
-    (root / "labels.csv").write_text("\n".join(keep) + "\n")
-    return root
 
 
 class Poller(threading.Thread):
@@ -69,10 +49,9 @@ class Poller(threading.Thread):
 
 @pytest.mark.slow
 def test_queries_answer_while_the_job_runs(data_dir, tmp_path):
-    src = small_corpus(data_dir, tmp_path / "cmu")
+    src = linked_corpus(data_dir, tmp_path / "cmu")
     db = tmp_path / "job.duckdb"
-    cmd = [sys.executable, "-m", "mocapdb", "run", str(src), "--db", str(db), "--model", "m"]
-    cmd += ["--labels", str(src / "labels.csv"), "--label-column", "category"]
+    cmd = job_command(sys.executable, src, db)
     job = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     poller = Poller(db)
     try:
@@ -91,7 +70,7 @@ def test_queries_answer_while_the_job_runs(data_dir, tmp_path):
     # The readers saw the job at work (models appear, then predictions), not only its end.
     assert len(poller.answers) >= 5
     assert len(set(poller.answers)) >= 2, poller.answers[:5]
-    assert poller.answers[0][0] == len(LABELLED) + 1  # every clip committed by its ingest
+    assert poller.answers[0][0] == len(LABELLED) + len(LONG)  # every clip committed by its ingest
 
 
 def test_a_second_writer_is_refused_while_the_first_has_released_the_file(tmp_path):

@@ -20,6 +20,7 @@ import multiprocessing
 import os
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 
 from mocapdb.errors import MocapdbError
@@ -83,13 +84,33 @@ class Executor:
         if self._pool is not None:
             # Fewer, larger pickles: a worker takes several clips at a time.
             chunk = max(1, len(tasks) // (4 * self.spec.n_workers))
-            yield from self._pool.map(fn, tasks, chunksize=chunk)
+            try:
+                yield from self._pool.map(fn, tasks, chunksize=chunk)
+            except BrokenProcessPool as e:
+                raise _worker_lost("a worker process died") from e
         elif self._client is not None:
             futures = self._client.map(fn, tasks, pure=False)
             for future in futures:
-                yield future.result()
+                try:
+                    result = future.result()
+                except Exception as e:
+                    # Dask re-runs the tasks of a lost worker elsewhere; KilledWorker is
+                    # what it raises when one task has taken several workers down with it.
+                    if type(e).__name__ != "KilledWorker":
+                        raise
+                    raise _worker_lost(f"Dask workers died running a task ({e})") from e
+                yield result
         else:
             yield from map(fn, tasks)
+
+
+def _worker_lost(what: str) -> MocapdbError:
+    # The driver commits every few results, so nothing committed is lost and a worker
+    # never writes the database: running the command again finishes the work.
+    return MocapdbError(
+        f"{what} (killed, or out of memory?): the work committed so far is kept; run the "
+        "command again to finish"
+    )
 
 
 def _dask_client(spec: ExecutorSpec):

@@ -1,0 +1,105 @@
+"""kill -9 of the job's driver and of one of its worker processes mid-segmentation.
+
+Workers never write the database; the driver commits every few results. So whichever
+process dies, the database opens, holds no partial or duplicated rows, and the next run
+finishes the work (issue 11). The kills come after evidence (a step line, workers alive) and
+a random further delay, not after a fixed sleep.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+from linked_corpus import LABELLED, job_command, linked_corpus
+from processes import kill_when, line_starting, worker_pids
+
+import mocapdb
+
+# Four clips over 10 s: segmentation has several tasks for two workers.
+LONG = ("14_06", "06_12", "131_02", "131_05")
+
+
+def state(db):
+    """What a consistent database must show; opens it (a killed job leaves it openable)."""
+    con = mocapdb.connect(db, read_only=True)
+    try:
+        return con.execute("""
+            SELECT (SELECT count(*) FROM clips),
+                   -- every clip's Parquet file reads whole
+                   (SELECT count(*) FROM (SELECT clip_id, count(*) AS n FROM frames
+                        GROUP BY clip_id) f JOIN clips c USING (clip_id) WHERE f.n = c.n_frames),
+                   (SELECT count(*) - count(DISTINCT clip_id) FROM predictions),
+                   (SELECT count(DISTINCT clip_id) FROM segments),
+                   -- segments tile each segmented clip: no gap, no overlap, no duplicate
+                   (SELECT count(*) FROM (SELECT clip_id, first_frame,
+                        lag(last_frame) OVER (PARTITION BY clip_id ORDER BY first_frame) AS prev
+                        FROM segments) WHERE prev IS NOT NULL AND first_frame <> prev + 1),
+                   (SELECT count(*) FROM (SELECT clip_id, max(last_frame) AS last FROM segments
+                        GROUP BY clip_id) s JOIN clips c USING (clip_id)
+                        WHERE s.last <> c.n_frames)
+        """).fetchone()
+    finally:
+        con.close()
+
+
+def kill_a_worker(cmd, seed=0, timeout_s=600):
+    """Run ``cmd``; once its pool's workers are alive, wait a random 0-2 s and SIGKILL one.
+    Returns (the job's exit code, its stderr, whether a worker was killed)."""
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    killed = False
+    try:
+        deadline = time.monotonic() + timeout_s
+        while proc.poll() is None and time.monotonic() < deadline:
+            workers = worker_pids(proc.pid)
+            if len(workers) >= 2:
+                time.sleep(random.Random(seed).uniform(0, 2.0))
+                try:
+                    os.kill(workers[0], signal.SIGKILL)
+                    killed = True
+                except ProcessLookupError:
+                    pass  # the pool ended meanwhile
+                break
+            time.sleep(0.05)
+        err = proc.stderr.read()
+        return proc.wait(timeout=timeout_s), err, killed
+    finally:
+        proc.kill()
+        proc.wait()
+
+
+@pytest.mark.slow
+def test_kill_of_the_driver_then_of_a_worker_then_a_run_that_finishes(data_dir, tmp_path):
+    src = linked_corpus(data_dir, tmp_path / "cmu", long=LONG)
+    db = tmp_path / "job.duckdb"
+    cmd = job_command(sys.executable, src, db) + ["--executor", "processes", "--workers", "2"]
+    n = len(LABELLED) + len(LONG)
+
+    # 1. The driver, while it segments (its first clip is done).
+    killed, lines = kill_when(cmd, line_starting("segment: 1/"), extra_s=1.0)
+    assert killed, f"the job ended before it could be killed: {lines[-3:]}"
+    clips, files, dup_predictions, _, gaps, short = state(db)
+    assert (clips, files, dup_predictions, gaps, short) == (n, n, 0, 0, 0)
+
+    # 2. One worker, while the pool runs: a clear one-line error (or nothing, if the pool
+    # had finished its clips), never a traceback or a half-written row.
+    rc, err, worker_killed = kill_a_worker(cmd, seed=1)
+    assert worker_killed
+    assert "Traceback" not in err, err
+    if rc != 0:
+        assert "a worker process died" in err and "run the command again" in err, err
+    clips, files, dup_predictions, _, gaps, short = state(db)
+    assert (clips, files, dup_predictions, gaps, short) == (n, n, 0, 0, 0)
+
+    # 3. A run that finishes: every clip labelled once, every long clip segmented.
+    done = subprocess.run(cmd, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert state(db) == (n, n, 0, len(LONG), 0, 0)
+    con = mocapdb.connect(db, read_only=True)
+    assert con.execute("SELECT count(*) FROM predictions").fetchone() == (n,)
+    con.close()
