@@ -55,9 +55,13 @@ __all__ = [
 # be small and representable.
 _SPLIT_FACTOR = 1e-2
 _SPLIT_FLOOR = 1e-6
-# Rows per block in the greedy descent: the block and its gathered plane rows (16384 x 59
-# float32, ~4 MB each) stay in cache across all levels.
+# Rows per block in the fit's side decisions and the quantization error.
 _GREEDY_ROWS = 16384
+# Rows per block in encode_greedy: the block and its gathered plane rows (2 x 2048 x 59
+# float32, ~1 MB) stay in a core's L2 across all levels; at 16384 rows (~8 MB) they do not,
+# and the descent took 1.4x as long (bench/encode.py, "kernel block rows"). It is also the
+# size of the vectors DuckDB hands the tsvq_encode UDF, so both run the same blocks.
+_DESCENT_ROWS = 2048
 # Target size of one (rows x codewords) float32 score block in the full search (16 MB):
 # fewer, larger matrix products lose less to BLAS thread start-up, which matters most when
 # the cores are shared (measured: 1024 rows at 4096 codewords beat 256 by 10-20%).
@@ -310,12 +314,27 @@ def encode_greedy(tree: TSVQTree, X, level: int | None = None) -> np.ndarray:
     X = _as_vectors(X, tree.dim)
     codes = np.zeros(len(X), dtype=np.int64)
     root = tree.centroids[0][0]
-    for s in range(0, len(X), _GREEDY_ROWS):
-        xc = X[s : s + _GREEDY_ROWS] - root
-        code = codes[s : s + _GREEDY_ROWS]
+    # Scratch reused by every block and level: fresh arrays per level cost page faults and
+    # allocator work comparable to the arithmetic. take(..., mode="clip") writes straight
+    # into its out= buffer (mode="raise" copies through a temporary); codes are always valid
+    # node indices. The arithmetic is _greater_side's (row-wise einsum over gathered plane
+    # rows, ties to 2i), so the codes are bit for bit those of the fit's decisions.
+    rows = min(_DESCENT_ROWS, len(X))
+    xc_buf, w_buf = np.empty((2, rows, tree.dim), dtype=np.float32)
+    dot_buf, t_buf = np.empty((2, rows), dtype=np.float32)
+    side_buf = np.empty(rows, dtype=bool)
+    for s in range(0, len(X), _DESCENT_ROWS):
+        m = min(_DESCENT_ROWS, len(X) - s)
+        xc = np.subtract(X[s : s + m], root, out=xc_buf[:m])
+        code = codes[s : s + m]
+        wg, dots, tg, side = w_buf[:m], dot_buf[:m], t_buf[:m], side_buf[:m]
         for w, t in tree._planes[:level]:
+            np.take(w, code, axis=0, out=wg, mode="clip")
+            np.einsum("ij,ij->i", xc, wg, out=dots)
+            np.take(t, code, out=tg, mode="clip")
+            np.greater(dots, tg, out=side)
             code <<= 1
-            code += _greater_side(xc, code >> 1, w, t)
+            code += side
     return codes
 
 

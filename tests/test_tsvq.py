@@ -219,6 +219,24 @@ def test_batch_and_single_row_encoding_agree():
     assert np.array_equal(encode_greedy(tree, X[:0]), np.empty(0, dtype=np.int64))
 
 
+@pytest.mark.parametrize("n", [1, 2047, 2048, 2049, 4097])
+def test_greedy_descent_blocks_keep_the_fits_decisions(n):
+    # encode_greedy descends in 2048-row blocks with reused buffers; its codes must stay
+    # those of the fit's own side decisions (_greater_side over the whole array), at every
+    # level, across block edges, with duplicated rows and a node that cannot split.
+    from mocapdb.kernels.tsvq import _greater_side
+
+    X = np.concatenate([blobs(n=n, seed=n)[: n - n // 4], np.repeat(blobs(n=4)[:1], n // 4, 0)])
+    tree = fit_tsvq(X, 7, random_state=0)
+    assert (tree.counts[7] == 0).any()  # some node went unsplit: ties to 2i were taken
+    xc = X - tree.centroids[0][0]
+    code = np.zeros(n, dtype=np.int64)
+    for level, (w, t) in enumerate(tree._planes, start=1):
+        code = 2 * code + _greater_side(xc, code, w, t)
+        assert np.array_equal(encode_greedy(tree, X, level), code), level
+    assert np.array_equal(np.bincount(code, minlength=2**7), tree.counts[7])
+
+
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [

@@ -5,10 +5,12 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-# (name, factory, parameter types, return type, extra create_function kwargs). A factory
+# (name, factory, parameter types, return type, extra create_function kwargs). Parameter
+# types None: DuckDB gives every parameter of the (unannotated) function the type ANY, and
+# the function checks its own arguments. A factory
 # takes the connection and the loaders and returns the function to register, so that a UDF
 # can keep state per connection (a cursor, a cache). UDF modules append here through `udf`.
-DECLARED: list[tuple[str, Callable, list, str, dict]] = []
+DECLARED: list[tuple[str, Callable, list | None, str, dict]] = []
 # DuckDB keeps a registered function in the catalog of the database *instance*, which every
 # connection of this process to the same file shares, but it does not keep the Python
 # callable alive: once the registering connection closes, calling it from another connection
@@ -16,7 +18,7 @@ DECLARED: list[tuple[str, Callable, list, str, dict]] = []
 KEEP_ALIVE: list[Callable] = []
 
 
-def udf(name: str, params: list, returns: str, **kwargs):
+def udf(name: str, params: list | None, returns: str, **kwargs):
     """Decorator on a factory ``f(con, loaders) -> function``: ``register_all`` puts the
     function it returns on every connection as the SQL function ``name``."""
 

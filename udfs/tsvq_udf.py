@@ -1,16 +1,19 @@
 """SQL functions over TSVQ codebooks stored in the ``codebooks`` table.
 
-    tsvq_encode(codebook_id, part, vector FLOAT[]) -> UINTEGER
+    tsvq_encode(codebook_id VARCHAR, part VARCHAR, vector FLOAT[N] | FLOAT[]) -> UINTEGER
         deepest greedy code (log-time descent)
-    tsvq_encode_full(codebook_id, part, vector FLOAT[], level INTEGER) -> UINTEGER
+    tsvq_encode_full(codebook_id, part, vector, level INTEGER) -> UINTEGER
         the nearest codeword of that level (exhaustive search, the paper's choice)
 
-Arrow UDFs: each call gets a whole vector of up to 2048 rows and encodes it with one numpy
-kernel call per (codebook, part). Trees are read once per connection through a cursor of
-their own and cached; a refit under the same id is seen through its created_at stamp.
-DuckDB keeps only an exception's text, so every message names the codebook and part. The
-trees come from the ``tree`` loader given at registration (``stamp(con, codebook_id, part)``,
-``load(con, codebook_id, part)``).
+``N`` is the codebook's dimension; DOUBLE (or integer) vectors are rounded to FLOAT first, as
+a cast would. Arrow UDFs: each call gets a whole vector of up to 2048 rows and encodes it with
+one numpy kernel call per (codebook, part). A ``FLOAT[N]`` column (what the encode stage
+stages) reaches the kernel without a copy; a ``FLOAT[]`` one costs its offsets check and
+DuckDB's list export (``bench/encode.py`` measures both). Trees are read once per connection
+through a cursor of their own and cached; a refit under the same id is seen through its
+created_at stamp. DuckDB keeps only an exception's text, so every message names the codebook
+and part. The trees come from the ``tree`` loader given at registration
+(``stamp(con, codebook_id, part)``, ``load(con, codebook_id, part)``).
 """
 
 from __future__ import annotations
@@ -21,12 +24,12 @@ import weakref
 import duckdb
 import numpy as np
 import pyarrow as pa
-import pyarrow.compute as pc
 
 from mocapdb import sql
 from mocapdb.errors import CodebookError, MocapdbError
 from mocapdb.kernels.tsvq import encode_full, encode_greedy
 
+from . import arrow_columns as columns
 from .catalog import udf
 
 # Every live cache, so that storing a codebook can drop stale trees at once (weak: a
@@ -83,81 +86,54 @@ class StampedCache:
         return hit[2]
 
 
-def _vectors(arr: pa.ChunkedArray, dim: int, codebook_id: str, part: str) -> np.ndarray:
-    """(n, dim) float32 from a LIST/ARRAY column, checking every row's length."""
-    arr = arr.combine_chunks()
-    if isinstance(arr.type, pa.FixedSizeListType):
-        width = arr.type.list_size
-        if width != dim:
-            raise CodebookError(
-                f"codebook {codebook_id!r} part {part!r} encodes {dim}-d vectors, got {width}-d"
-            )
-        return arr.flatten().to_numpy(zero_copy_only=False).reshape(-1, dim)
-    lengths = pc.list_value_length(arr).to_numpy(zero_copy_only=False)
-    if lengths.size and (lengths.min() != dim or lengths.max() != dim):
-        bad = lengths[lengths != dim][0]
-        raise CodebookError(
-            f"codebook {codebook_id!r} part {part!r} encodes {dim}-d vectors, got a {bad}-d vector"
-        )
-    values = arr.flatten().to_numpy(zero_copy_only=False).astype(np.float32, copy=False)
-    return values.reshape(-1, dim)
-
-
-def _groups(codebook_ids: pa.ChunkedArray, parts: pa.ChunkedArray):
-    """Row indices per distinct (codebook_id, part); almost always a single group."""
-    ids, prt = codebook_ids.combine_chunks(), parts.combine_chunks()
-    if pc.count_distinct(ids).as_py() == 1 and pc.count_distinct(prt).as_py() == 1:
-        yield ids[0].as_py(), prt[0].as_py(), None
-        return
-    keys = pc.binary_join_element_wise(ids.cast(pa.string()), prt.cast(pa.string()), "\x1f")
-    uniq, inverse = np.unique(keys.to_numpy(zero_copy_only=False), return_inverse=True)
-    for i, key in enumerate(uniq):
-        cb, part = key.split("\x1f", 1)
-        yield cb, part, np.flatnonzero(inverse == i)
-
-
-def _encode(cache, codebook_ids, parts, vectors, fn):
-    n = len(vectors)
-    out = np.empty(n, np.uint32)
-    for cb, part, rows in _groups(codebook_ids, parts):
+def _encode(cache, fn_name, codebook_ids, parts, vectors, fn):
+    ids = columns.text(codebook_ids, fn_name, "codebook_id")
+    prt = columns.text(parts, fn_name, "part")
+    out = np.empty(len(ids), np.uint32)
+    for cb, part, rows in columns.key_groups(ids, prt):
         tree = cache.get(cb, part)
-        sel = vectors if rows is None else vectors.take(pa.array(rows))
-        X = _vectors(sel, tree.dim, cb, part)
-        codes = fn(tree, X)
+        sel = vectors if rows is None else columns.one_chunk(vectors).take(pa.array(rows))
+        X = columns.vectors(sel, tree.dim, fn_name, f"codebook {cb!r} part {part!r}")
         if rows is None:
-            out[:] = codes
+            out[:] = fn(tree, X)
         else:
-            out[rows] = codes
+            out[rows] = fn(tree, X)
     return pa.array(out, pa.uint32())
 
 
-@udf("tsvq_encode", ["VARCHAR", "VARCHAR", "FLOAT[]"], "UINTEGER", type="arrow", side_effects=False)
+# Parameters are ANY (None): see arrow_columns for why and for the checks that replace
+# DuckDB's.
+@udf("tsvq_encode", None, "UINTEGER", type="arrow", side_effects=False)
 def make_tsvq_encode(con, loaders):
     cache = StampedCache(con, loaders["tree"])
 
     def tsvq_encode(codebook_ids, parts, vectors):
-        return _encode(cache, codebook_ids, parts, vectors, encode_greedy)
+        return _encode(cache, "tsvq_encode", codebook_ids, parts, vectors, encode_greedy)
 
     return tsvq_encode
 
 
-@udf(
-    "tsvq_encode_full",
-    ["VARCHAR", "VARCHAR", "FLOAT[]", "INTEGER"],
-    "UINTEGER",
-    type="arrow",
-    side_effects=False,
-)
+@udf("tsvq_encode_full", None, "UINTEGER", type="arrow", side_effects=False)
 def make_tsvq_encode_full(con, loaders):
     cache = StampedCache(con, loaders["tree"])
 
     def tsvq_encode_full(codebook_ids, parts, vectors, levels):
-        lv = levels.combine_chunks()
-        if pc.count_distinct(lv).as_py() != 1:
+        lv = columns.one_chunk(levels)
+        if not pa.types.is_integer(lv.type):
+            raise CodebookError(
+                f"tsvq_encode_full: 'level' must be an INTEGER (got Arrow type {lv.type})"
+            )
+        lv = lv.to_numpy(zero_copy_only=False)
+        if lv.size and (lv != lv[0]).any():
             raise CodebookError("tsvq_encode_full: the level must be the same for every row")
-        level = lv[0].as_py()
+        level = int(lv[0]) if lv.size else 0
         return _encode(
-            cache, codebook_ids, parts, vectors, lambda tree, X: encode_full(tree, X, level)
+            cache,
+            "tsvq_encode_full",
+            codebook_ids,
+            parts,
+            vectors,
+            lambda tree, X: encode_full(tree, X, level),
         )
 
     return tsvq_encode_full
