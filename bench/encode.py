@@ -1,10 +1,18 @@
 """Encoding benchmark on the real corpus: TSVQ fit, greedy and full-search encoding, the SQL
 UDF beside the numpy kernel, and how often greedy and full search disagree.
 
-Everything runs in one process on the same arrays; repeated runs report the median (the
-machine is shared and noisy; ratios within one run are the figures to quote).
+Everything runs in one process on the same arrays. Variants that are compared run
+interleaved, once each per repetition, and the figures are medians over repetitions; a
+ratio is the median of the per-repetition ratios (both sides measured seconds apart, so a
+load spike from other users of the machine hits both). The machine is shared and noisy:
+ratios within one run are the figures to quote.
 
-Usage: python bench/encode.py [--data ../shared/data] [--reps 3] [--out bench/results/encode.json]
+The vectors are the `raw` features of every clip of the dominant width (the 59-d ASF/AMC
+skeletons); the BVH rigs (300-d, 303-d) are encoded through SQL as well, with a codebook of
+their own width, to show one function serves every width.
+
+Usage: python bench/encode.py [--data ../shared/data] [--reps 7] [--sections fit,udf,full,levels]
+       [--out bench/results/encode.json]
 """
 
 from __future__ import annotations
@@ -15,19 +23,44 @@ import statistics
 import sys
 import tempfile
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
-from mocapdb.kernels.features import Representation
-from mocapdb.kernels.tsvq import encode_full, encode_greedy, fit_tsvq, quantization_error
+import pyarrow.compute as pc
+from common import environment
 
 import mocapdb
+import mocapdb.kernels.tsvq as tsvq
+from mocapdb.kernels.features import Representation
+from mocapdb.kernels.tsvq import encode_full, encode_greedy, fit_tsvq, quantization_error
 from mocapdb.pipeline.codebooks import iter_clip_features, store_codebooks
 from mocapdb.pipeline.ingest import ingest
+from mocapdb.udfs import arrow_columns
 
 ROOT = Path(__file__).resolve().parents[1]
 TRAIN = "SELECT clip_id FROM clips WHERE corpus = 'hdm05' AND subject IN ('bd', 'bk', 'dg')"
+SECTIONS = ("fit", "udf", "full", "levels")
+VARIANTS = {
+    "kernel": "encode_greedy(tree, X), the numpy kernel",
+    "kernel_before": "the kernel before this change (16384-row blocks, fresh arrays per level)",
+    "sql_fixed": "tsvq_encode over a staged FLOAT[59] Arrow table (what the encode stage runs)",
+    "sql_list": "tsvq_encode over a staged FLOAT[] list table",
+    "sql_before": "the UDF before (declared FLOAT[]: cast to list) + kernel before, FLOAT[59] in",
+    "sql_transfer": "a UDF of the same arguments returning zeros: DuckDB's scan, export, call",
+    "sql_adapters": "sql_transfer + the UDF's column adapters (types, keys, vectors)",
+    "sql_fixed_2_threads": "sql_fixed with SET threads = 2 (the kernel uses one core)",
+    "frames_pose_double": "tsvq_encode(pose[4:]) straight from the frames view (Parquet read)",
+    "frames_pose_float_list": "the same with pose[4:]::FLOAT[]",
+    "native_subset": "a type='native' UDF (one Python call per row), every 9th frame",
+}
+GOALS = {
+    "fit_all_depth13_s": 10,
+    "greedy_frames_per_s": 1_000_000,
+    "udf_overhead": 1.3,
+    "full_speedup_vs_prototype": 10,
+}
 
 
 def naive_full(tree, X, level):
@@ -36,6 +69,44 @@ def naive_full(tree, X, level):
     X = X.astype(np.float64)
     d = (X**2).sum(1)[:, None] - 2 * X @ C.T + (C**2).sum(1)[None, :]
     return d.argmin(1)
+
+
+# -- the code before this benchmark's changes, as the baseline of the same run ------------
+
+
+def previous_greedy(tree, X):
+    """encode_greedy as it was: 16384-row blocks, fresh arrays at every level."""
+    X = np.ascontiguousarray(X, dtype=np.float32)
+    codes = np.zeros(len(X), dtype=np.int64)
+    root = tree.centroids[0][0]
+    for s in range(0, len(X), 16384):
+        xc = X[s : s + 16384] - root
+        code = codes[s : s + 16384]
+        for w, t in tree._planes:
+            code <<= 1
+            code += tsvq._greater_side(xc, code >> 1, w, t)
+    return codes
+
+
+def previous_udf(tree):
+    """tsvq_encode as it was: declared FLOAT[] (DuckDB casts a FLOAT[N] column to a list
+    first), keys compared by count_distinct, lengths by a compute kernel, then flatten."""
+
+    def fn(codebook_ids, parts, vectors):
+        ids, prt = codebook_ids.combine_chunks(), parts.combine_chunks()
+        assert pc.count_distinct(ids).as_py() == 1 and pc.count_distinct(prt).as_py() == 1
+        arr = vectors.combine_chunks()
+        lengths = pc.list_value_length(arr).to_numpy(zero_copy_only=False)
+        assert lengths.min() == lengths.max() == tree.dim
+        X = arr.flatten().to_numpy(zero_copy_only=False).astype(np.float32, copy=False)
+        out = np.empty(len(arr), np.uint32)
+        out[:] = previous_greedy(tree, X.reshape(-1, tree.dim))
+        return pa.array(out, pa.uint32())
+
+    return fn
+
+
+# -- helpers -----------------------------------------------------------------------------
 
 
 def timed(fn, reps):
@@ -47,46 +118,55 @@ def timed(fn, reps):
     return out, statistics.median(times), times
 
 
+def interleaved(variants: dict, reps: int) -> dict:
+    """Run every variant once per repetition, in turn; seconds per variant per rep."""
+    runs = {k: [] for k in variants}
+    for _ in range(reps):
+        for name, fn in variants.items():
+            t = time.perf_counter()
+            fn()
+            runs[name].append(time.perf_counter() - t)
+    return runs
+
+
+def paired(runs, a, b) -> float:
+    """Median over repetitions of time(a) / time(b)."""
+    return statistics.median(x / y for x, y in zip(runs[a], runs[b], strict=True))
+
+
 def log(msg):
     print(msg, file=sys.stderr, flush=True)
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--data", default=str(ROOT.parent / "shared" / "data"))
-    ap.add_argument("--reps", type=int, default=3)
-    ap.add_argument("--representation", default="raw")
-    ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "encode.json"))
-    args = ap.parse_args()
-    rep = Representation.parse(args.representation)
+def fsl(X):
+    return pa.FixedSizeListArray.from_arrays(pa.array(X.ravel()), X.shape[1])
 
-    tmp = tempfile.TemporaryDirectory()
-    con = mocapdb.connect(Path(tmp.name) / "bench.duckdb")
-    log("ingesting ...")
-    ingest(con, [args.data])
-    train_ids = {r[0] for r in con.execute(TRAIN).fetchall()}
-    blocks, train_blocks = [], []
-    for clip_id, X, _ in iter_clip_features(con, None, rep):
-        blocks.append(X)
-        if clip_id in train_ids:
-            train_blocks.append(X)
-    X_all = np.concatenate(blocks)
-    X_train = np.concatenate(train_blocks)
-    log(f"features: all {X_all.shape}, HDM05 train {X_train.shape}")
-    res = {
+
+def set_row(codebook_id, rep, n):
+    return {
+        "codebook_id": codebook_id,
         "representation": str(rep),
-        "n_all": len(X_all),
-        "n_train": len(X_train),
-        "dim": X_all.shape[1],
-        "reps": args.reps,
+        "parts": ["full"],
+        "depth": 13,
+        "n_iter": 20,
+        "subsample": 4,
+        "random_state": 0,
+        "clips": [],
+        "clips_query": None,
+        "n_frames": n,
+        "fit_seconds": 0.0,
     }
 
-    # -- fit ---------------------------------------------------------------------------
+
+# -- sections ----------------------------------------------------------------------------
+
+
+def bench_fit(X_train, X_all, reps):
     fits = {}
     for name, X in (("hdm05_train", X_train), ("all", X_all)):
         for sub in (1, 4):
             tree, med, times = timed(
-                lambda X=X, sub=sub: fit_tsvq(X, 13, subsample=sub, random_state=0), args.reps
+                lambda X=X, sub=sub: fit_tsvq(X, 13, subsample=sub, random_state=0), reps
             )
             fits[f"{name}_sub{sub}"] = {
                 "frames": len(X),
@@ -95,58 +175,166 @@ def main():
                 "qerr_l13": quantization_error(tree, X, encode_greedy(tree, X), 13),
             }
             log(f"fit {name} subsample {sub}: {med:.2f} s")
-    res["fit_depth13"] = fits
-    tree = fit_tsvq(X_all, 13, subsample=4, random_state=0)
+    return fits
 
-    # -- greedy: kernel vs SQL UDF on the same arrays ----------------------------------
-    store_codebooks(
-        con,
-        {
-            "codebook_id": "bench",
-            "representation": str(rep),
-            "parts": ["full"],
-            "depth": 13,
-            "n_iter": 20,
-            "subsample": 4,
-            "random_state": 0,
-            "clips": [],
-            "clips_query": None,
-            "n_frames": len(X_all),
-            "fit_seconds": 0.0,
-        },
-        {"full": tree},
+
+def bench_udf(con, tree, X32, others, reps):
+    """SQL UDF vs numpy kernel, greedy level 13, same frames, interleaved."""
+    n = len(X32)
+    rows_per_call = Counter()
+
+    def zeros(*args):  # DuckDB's share: scan, Arrow export of the arguments, call, import
+        rows_per_call[len(args[-1])] += 1
+        return pa.array(np.zeros(len(args[-1]), np.uint32))
+
+    def adapters(codebook_ids, parts, vectors):  # + the UDF's column adapters
+        ids = arrow_columns.text(codebook_ids, "b", "codebook_id")
+        prt = arrow_columns.text(parts, "b", "part")
+        for _ in arrow_columns.key_groups(ids, prt):
+            arrow_columns.vectors(vectors, tree.dim, "b", "c")
+        return pa.array(np.zeros(len(ids), np.uint32))
+
+    def native(cb, part, vector):  # type="native": one Python call per row
+        return int(encode_greedy(tree, np.asarray(vector, np.float32)[None, :])[0])
+
+    raw = con.con  # a bench-only function is registered on the raw connection
+    raw.create_function("bench_zeros", zeros, None, "UINTEGER", type="arrow")
+    raw.create_function("bench_adapters", adapters, None, "UINTEGER", type="arrow")
+    raw.create_function("bench_native", native, None, "UINTEGER", side_effects=False)
+    raw.create_function(
+        "tsvq_encode_before",
+        previous_udf(tree),
+        ["VARCHAR", "VARCHAR", "FLOAT[]"],
+        "UINTEGER",
+        type="arrow",
+        side_effects=False,
     )
-    X32 = np.ascontiguousarray(X_all, dtype=np.float32)
-    staged = pa.table(
-        {"vector": pa.FixedSizeListArray.from_arrays(pa.array(X32.ravel()), X32.shape[1])}
-    )
-    con.register("staged_vectors", staged)
-    con.execute("SET threads = 1")  # one core, like the kernel call it is compared with
-    kernel_codes, k_med, k_runs = timed(lambda: encode_greedy(tree, X32), args.reps)
+    con.register("staged_fixed", pa.table({"vector": fsl(X32)}))
+    con.register("staged_list", pa.table({"vector": fsl(X32).cast(pa.list_(pa.float32()))}))
+    sub = X32[:: max(1, n // 20000)]
+    con.register("staged_sub", pa.table({"vector": fsl(sub)}))
+    amc = "clip_id IN (SELECT clip_id FROM clips WHERE format = 'amc')"
 
-    def udf_sum():
-        return con.execute(
-            "SELECT sum(tsvq_encode('bench', 'full', vector)::BIGINT) FROM staged_vectors"
-        ).fetchall()[0][0]
+    def q(sql, threads=1):
+        def run():
+            con.execute(f"SET threads = {threads}")
+            return con.execute(sql).fetchall()[0][0]
 
-    udf_total, u_med, u_runs = timed(udf_sum, args.reps)
-    assert udf_total == int(kernel_codes.sum()), "UDF and kernel disagree"
-    res["greedy_l13"] = {
-        "kernel_frames_per_s": len(X32) / k_med,
-        "udf_frames_per_s": len(X32) / u_med,
-        "udf_overhead": u_med / k_med,
-        "kernel_runs_s": k_runs,
-        "udf_runs_s": u_runs,
+        return run
+
+    def total(fn, table="staged_fixed", arg="vector", where=""):
+        return f"SELECT sum({fn}('bench', 'full', {arg})::BIGINT) FROM {table}" + (
+            f" WHERE {where}" if where else ""
+        )
+
+    kernel_codes = encode_greedy(tree, X32)
+    assert np.array_equal(previous_greedy(tree, X32), kernel_codes), "kernel changed codes"
+    want = int(kernel_codes.sum())
+    variants = {
+        "kernel": lambda: encode_greedy(tree, X32),
+        "kernel_before": lambda: previous_greedy(tree, X32),
+        "sql_fixed": q(total("tsvq_encode")),
+        "sql_list": q(total("tsvq_encode", "staged_list")),
+        "sql_before": q(total("tsvq_encode_before")),
+        "sql_transfer": q(total("bench_zeros")),
+        "sql_adapters": q(total("bench_adapters")),
+        "sql_fixed_2_threads": q(total("tsvq_encode"), threads=2),
+        "frames_pose_double": q(total("tsvq_encode", "frames", "pose[4:]", amc)),
+        "frames_pose_float_list": q(total("tsvq_encode", "frames", "pose[4:]::FLOAT[]", amc)),
+        "native_subset": q(total("bench_native", "staged_sub")),
     }
-    log(f"greedy: kernel {len(X32) / k_med:,.0f}/s, UDF {len(X32) / u_med:,.0f}/s")
+    for name in variants:
+        if name.startswith(("sql_fixed", "sql_list", "sql_before", "frames")):
+            assert variants[name]() == want, f"{name} and the kernel disagree"
+    assert variants["native_subset"]() == int(encode_greedy(tree, sub).sum())
+    log("UDF vs kernel: interleaved repetitions ...")
+    runs = interleaved(variants, reps)
+    con.execute("SET threads = 1")
+    frames = {k: len(sub) if k == "native_subset" else n for k in variants}
+    res = {
+        name: {
+            "frames": frames[name],
+            "median_s": statistics.median(t),
+            "frames_per_s": frames[name] / statistics.median(t),
+            "vs_kernel": paired(runs, name, "kernel") * n / frames[name],
+            "runs_s": t,
+        }
+        for name, t in runs.items()
+    }
+    res["variants"] = VARIANTS
+    res["udf_overhead"] = paired(runs, "sql_fixed", "kernel")
+    res["udf_overhead_before"] = paired(runs, "sql_before", "kernel_before")
+    res["speedup_vs_before"] = paired(runs, "sql_before", "sql_fixed")
+    # Where the UDF's time goes, by difference of medians (ms for the whole corpus).
+    med = {k: statistics.median(t) for k, t in runs.items()}
+    res["profile_ms"] = {
+        "duckdb_scan_export_call_import": 1e3 * med["sql_transfer"],
+        "column_adapters": 1e3 * (med["sql_adapters"] - med["sql_transfer"]),
+        "kernel_and_result": 1e3 * (med["sql_fixed"] - med["sql_adapters"]),
+        "kernel_alone": 1e3 * med["kernel"],
+    }
+    res["rows_per_udf_call"] = {str(k): v for k, v in sorted(rows_per_call.items())}
 
-    # -- full search at level 12: ours vs the prototype's method -------------------------
+    # The kernel's own block size (the rows it descends at once): 2048 is the default.
+    blocks = {}
+    default = tsvq._DESCENT_ROWS
+    for rows in (512, 2048, 4096, 16384, 65536):
+
+        def run(rows=rows):
+            tsvq._DESCENT_ROWS = rows
+            try:
+                return encode_greedy(tree, X32)
+            finally:
+                tsvq._DESCENT_ROWS = default
+
+        blocks[rows] = run
+    block_runs = interleaved(blocks, reps)
+    res["kernel_block_rows"] = {
+        str(rows): {
+            "frames_per_s": n / statistics.median(t),
+            "vs_2048": paired(block_runs, rows, 2048),
+        }
+        for rows, t in block_runs.items()
+    }
+
+    # Other widths: the BVH rigs, each through SQL with a codebook of its width.
+    res["other_widths"] = {}
+    for dim, X in others.items():
+        t_dim = fit_tsvq(X, 13, subsample=4, random_state=0)
+        store_codebooks(con, set_row(f"bench{dim}", "raw", len(X)), {"full": t_dim})
+        con.register("staged_other", pa.table({"vector": fsl(X)}))
+        sql = f"SELECT sum(tsvq_encode('bench{dim}', 'full', vector)::BIGINT) FROM staged_other"
+        pair = {"kernel": lambda t=t_dim, X=X: encode_greedy(t, X), "sql_fixed": q(sql)}
+        assert pair["sql_fixed"]() == int(encode_greedy(t_dim, X).sum())
+        con.con.unregister("staged_other")
+        if len(X) < 4 * 2048:  # one or two UDF calls: the query's fixed cost dominates
+            res["other_widths"][str(dim)] = {"frames": len(X), "codes_equal": True}
+            continue
+        con.register("staged_other", pa.table({"vector": fsl(X)}))
+        r = interleaved(pair, reps)
+        res["other_widths"][str(dim)] = {
+            "frames": len(X),
+            "kernel_frames_per_s": len(X) / statistics.median(r["kernel"]),
+            "udf_frames_per_s": len(X) / statistics.median(r["sql_fixed"]),
+            "udf_overhead": paired(r, "sql_fixed", "kernel"),
+            "codes_equal": True,
+        }
+        con.con.unregister("staged_other")
+    res["goals_met"] = {
+        "greedy_frames_per_s": res["sql_fixed"]["frames_per_s"] >= GOALS["greedy_frames_per_s"],
+        "udf_overhead": res["udf_overhead"] <= GOALS["udf_overhead"],
+    }
+    return res
+
+
+def bench_full(tree, X32, reps):
     sub = X32[:: max(1, len(X32) // 20000)]
-    _, f_med, f_runs = timed(lambda: encode_full(tree, X32, 12), args.reps)
-    naive_codes, n_med, n_runs = timed(lambda: naive_full(tree, sub, 12), args.reps)
+    _, f_med, f_runs = timed(lambda: encode_full(tree, X32, 12), reps)
+    naive_codes, n_med, n_runs = timed(lambda: naive_full(tree, sub, 12), reps)
     # float64 argmin and our exact search may pick different codewords only on exact ties.
     agree = float(np.mean(naive_codes == encode_full(tree, sub, 12)))
-    res["full_l12"] = {
+    log(f"full L12: ours {len(X32) / f_med:,.0f}/s, naive {len(sub) / n_med:,.0f}/s")
+    return {
         "ours_frames_per_s": len(X32) / f_med,
         "naive_frames_per_s": len(sub) / n_med,
         "speedup": (len(X32) / f_med) / (len(sub) / n_med),
@@ -155,9 +343,9 @@ def main():
         "ours_runs_s": f_runs,
         "naive_runs_s": n_runs,
     }
-    log(f"full L12: ours {len(X32) / f_med:,.0f}/s, naive {len(sub) / n_med:,.0f}/s")
 
-    # -- greedy vs full, every level --------------------------------------------------
+
+def bench_levels(tree, X32):
     per_level = []
     deep = encode_greedy(tree, X32)
     for level in range(1, 14):
@@ -171,38 +359,121 @@ def main():
                 "qerr_full": quantization_error(tree, X32, f, level),
             }
         )
-    res["greedy_vs_full"] = per_level
-    res["goals"] = {
-        "fit_all_depth13_s": 10,
-        "greedy_frames_per_s": 1_000_000,
-        "udf_overhead": 1.3,
-        "full_speedup_vs_prototype": 10,
+    return per_level
+
+
+# -- report ------------------------------------------------------------------------------
+
+
+def print_udf(u, n, dim):
+    print(f"\ngreedy level 13 on {n:,} {dim}-d frames, one thread, median of reps")
+    print(f"{'variant':28s} {'frames/s':>12s} {'ms':>8s} {'x kernel':>9s}")
+    for name, v in u.items():
+        if isinstance(v, dict) and "frames_per_s" in v and "runs_s" in v:
+            print(
+                f"{name:28s} {v['frames_per_s']:12,.0f} {1e3 * v['median_s']:8.1f} "
+                f"{v['vs_kernel']:9.2f}  {VARIANTS[name]}"
+            )
+    print(
+        f"UDF overhead (sql_fixed / kernel): {u['udf_overhead']:.2f}x; before "
+        f"(sql_before / kernel_before): {u['udf_overhead_before']:.2f}x; "
+        f"sql_fixed is {u['speedup_vs_before']:.2f}x faster than sql_before"
+    )
+    print(
+        "where sql_fixed's time goes (ms): "
+        + ", ".join(f"{k} {v:.1f}" for k, v in u["profile_ms"].items())
+    )
+    print(f"rows per UDF call: {u['rows_per_udf_call']}; goals met: {u['goals_met']}")
+    print(
+        "kernel block rows: "
+        + ", ".join(
+            f"{k}: {v['frames_per_s']:,.0f}/s ({v['vs_2048']:.2f}x)"
+            for k, v in u["kernel_block_rows"].items()
+        )
+    )
+    for dim, v in u["other_widths"].items():
+        if "udf_overhead" not in v:
+            print(f"{dim}-d ({v['frames']:,} BVH frames): codes equal; too few frames to time")
+            continue
+        print(
+            f"{dim}-d ({v['frames']:,} BVH frames): kernel {v['kernel_frames_per_s']:,.0f}/s, "
+            f"UDF {v['udf_frames_per_s']:,.0f}/s, overhead {v['udf_overhead']:.2f}x"
+        )
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--data", default=str(ROOT.parent / "shared" / "data"))
+    ap.add_argument("--reps", type=int, default=7)
+    ap.add_argument("--representation", default="raw")
+    ap.add_argument("--sections", default=",".join(SECTIONS))
+    ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "encode.json"))
+    args = ap.parse_args()
+    rep = Representation.parse(args.representation)
+    sections = set(args.sections.split(","))
+
+    tmp = tempfile.TemporaryDirectory()
+    con = mocapdb.connect(Path(tmp.name) / "bench.duckdb")
+    log("ingesting ...")
+    ingest(con, [args.data])
+    train_ids = {r[0] for r in con.execute(TRAIN).fetchall()}
+    by_width, train_blocks = {}, []
+    for clip_id, X, _ in iter_clip_features(con, None, rep):
+        by_width.setdefault(X.shape[1], []).append(X)
+        if clip_id in train_ids:
+            train_blocks.append(X)
+    dim = max(by_width, key=lambda d: sum(len(x) for x in by_width[d]))
+    X_all = np.concatenate(by_width.pop(dim))
+    others = {d: np.ascontiguousarray(np.concatenate(b), np.float32) for d, b in by_width.items()}
+    X_train = np.concatenate(train_blocks)
+    log(
+        f"features: all {X_all.shape}, HDM05 train {X_train.shape}, other widths "
+        f"{ {d: len(x) for d, x in others.items()} }"
+    )
+    res = {
+        "environment": environment(),
+        "representation": str(rep),
+        "n_all": len(X_all),
+        "n_train": len(X_train),
+        "dim": dim,
+        "other_widths": {str(d): len(x) for d, x in others.items()},
+        "reps": args.reps,
+        "goals": GOALS,
     }
+    if "fit" in sections:
+        res["fit_depth13"] = bench_fit(X_train, X_all, args.reps)
+    tree = fit_tsvq(X_all, 13, subsample=4, random_state=0)
+    store_codebooks(con, set_row("bench", rep, len(X_all)), {"full": tree})
+    X32 = np.ascontiguousarray(X_all, dtype=np.float32)
+    if "udf" in sections:
+        res["greedy_l13"] = bench_udf(con, tree, X32, others, args.reps)
+    if "full" in sections:
+        res["full_l12"] = bench_full(tree, X32, args.reps)
+    if "levels" in sections:
+        res["greedy_vs_full"] = bench_levels(tree, X32)
 
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(res, indent=2))
-    print(
-        f"\nTSVQ on the real corpus ({res['representation']}, {res['dim']}-d), "
-        f"median of {args.reps}"
-    )
-    print(f"{'fit to level 13':34s} {'frames':>8s} {'seconds':>8s} {'qerr L13':>10s}")
-    for k, v in fits.items():
-        print(f"{k:34s} {v['frames']:8d} {v['median_s']:8.2f} {v['qerr_l13']:10.1f}")
-    g = res["greedy_l13"]
-    print(
-        f"\ngreedy L13: kernel {g['kernel_frames_per_s']:,.0f} frames/s, SQL UDF "
-        f"{g['udf_frames_per_s']:,.0f} frames/s, UDF overhead {g['udf_overhead']:.2f}x"
-    )
-    f = res["full_l12"]
-    print(
-        f"full search L12: ours {f['ours_frames_per_s']:,.0f} frames/s, prototype method "
-        f"{f['naive_frames_per_s']:,.0f} frames/s ({f['speedup']:.1f}x)"
-    )
-    print(f"\n{'level':>5s} {'disagree':>9s} {'qerr greedy':>12s} {'qerr full':>10s}")
-    for r in per_level:
+    print(f"\nTSVQ on the real corpus ({res['representation']}, {dim}-d), median of {args.reps}")
+    if "fit_depth13" in res:
+        print(f"{'fit to level 13':34s} {'frames':>8s} {'seconds':>8s} {'qerr L13':>10s}")
+        for k, v in res["fit_depth13"].items():
+            print(f"{k:34s} {v['frames']:8d} {v['median_s']:8.2f} {v['qerr_l13']:10.1f}")
+    if "greedy_l13" in res:
+        print_udf(res["greedy_l13"], len(X32), dim)
+    if "full_l12" in res:
+        f = res["full_l12"]
         print(
-            f"{r['level']:5d} {r['disagree']:9.1%} {r['qerr_greedy']:12.1f} {r['qerr_full']:10.1f}"
+            f"\nfull search L12: ours {f['ours_frames_per_s']:,.0f} frames/s, prototype method "
+            f"{f['naive_frames_per_s']:,.0f} frames/s ({f['speedup']:.1f}x)"
         )
+    if "greedy_vs_full" in res:
+        print(f"\n{'level':>5s} {'disagree':>9s} {'qerr greedy':>12s} {'qerr full':>10s}")
+        for r in res["greedy_vs_full"]:
+            print(
+                f"{r['level']:5d} {r['disagree']:9.1%} {r['qerr_greedy']:12.1f} "
+                f"{r['qerr_full']:10.1f}"
+            )
     print(f"wrote {args.out}")
     con.close()
     tmp.cleanup()
