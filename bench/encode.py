@@ -49,6 +49,7 @@ VARIANTS = {
     "sql_list": "tsvq_encode over a staged FLOAT[] list table",
     "sql_before": "the UDF before (declared FLOAT[]: cast to list) + kernel before, FLOAT[59] in",
     "sql_transfer": "a UDF of the same arguments returning zeros: DuckDB's scan, export, call",
+    "sql_transfer_vector_only": "sql_transfer without the two VARCHAR arguments",
     "sql_adapters": "sql_transfer + the UDF's column adapters (types, keys, vectors)",
     "sql_fixed_2_threads": "sql_fixed with SET threads = 2 (the kernel uses one core)",
     "frames_pose_double": "tsvq_encode(pose[4:]) straight from the frames view (Parquet read)",
@@ -237,6 +238,7 @@ def bench_udf(con, tree, X32, others, reps):
         "sql_list": q(total("tsvq_encode", "staged_list")),
         "sql_before": q(total("tsvq_encode_before")),
         "sql_transfer": q(total("bench_zeros")),
+        "sql_transfer_vector_only": q("SELECT sum(bench_zeros(vector)) FROM staged_fixed"),
         "sql_adapters": q(total("bench_adapters")),
         "sql_fixed_2_threads": q(total("tsvq_encode"), threads=2),
         "frames_pose_double": q(total("tsvq_encode", "frames", "pose[4:]", amc)),
@@ -269,6 +271,8 @@ def bench_udf(con, tree, X32, others, reps):
     med = {k: statistics.median(t) for k, t in runs.items()}
     res["profile_ms"] = {
         "duckdb_scan_export_call_import": 1e3 * med["sql_transfer"],
+        "of_which_two_varchar_arguments": 1e3
+        * (med["sql_transfer"] - med["sql_transfer_vector_only"]),
         "column_adapters": 1e3 * (med["sql_adapters"] - med["sql_transfer"]),
         "kernel_and_result": 1e3 * (med["sql_fixed"] - med["sql_adapters"]),
         "kernel_alone": 1e3 * med["kernel"],
