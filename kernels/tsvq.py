@@ -59,7 +59,7 @@ _SPLIT_FLOOR = 1e-6
 _GREEDY_ROWS = 16384
 # Rows per block in encode_greedy: the block and its gathered plane rows (2 x 2048 x 59
 # float32, ~1 MB) stay in a core's L2 across all levels; at 16384 rows (~8 MB) they do not,
-# and the descent took 1.4x as long (bench/encode.py, "kernel block rows"). It is also the
+# and the descent took 1.2-1.4x as long (bench/encode.py, "kernel block rows"). It is also the
 # size of the vectors DuckDB hands the tsvq_encode UDF, so both run the same blocks.
 _DESCENT_ROWS = 2048
 # Target size of one (rows x codewords) float32 score block in the full search (16 MB):
