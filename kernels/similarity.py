@@ -66,6 +66,7 @@ __all__ = [
     "Similarity",
     "SimilarityBatch",
     "similarity",
+    "similarity_lines",
     "similarity_many",
     "similarity_matrix",
     "suffix_tables",
@@ -570,3 +571,162 @@ def similarity_many(query, strings) -> SimilarityBatch:
     """
     res = similarity_matrix([_as_string(query, "query")], strings)
     return SimilarityBatch(*(a[0] for a in res))
+
+
+def _check_lines(lines, m: int, name: str) -> np.ndarray:
+    idx = np.asarray(lines)
+    if idx.size == 0:
+        return np.zeros(0, dtype=np.intp)
+    if idx.ndim != 1 or idx.dtype == bool or not np.issubdtype(idx.dtype, np.integer):
+        raise ValueError(f"'{name}' must be 1-D integer indices (got dtype {idx.dtype})")
+    if idx.min() < 0 or idx.max() >= m or np.unique(idx).size != idx.size:
+        raise ValueError(
+            f"'{name}' must be distinct indices in [0, {m}) (got {idx.min()} to {idx.max()})"
+        )
+    return idx.astype(np.intp)
+
+
+# Strings indexed together when pairs that end alike are compared the other way round: a
+# query's pass sweeps its bin, so bins stay small, but large enough that one suffix sort
+# serves many pairs (a sort has a fixed cost of about a millisecond).
+_BIN_SYMBOLS = 16384
+
+
+def _pairs_t(strings: list[np.ndarray], queries: np.ndarray, targets: np.ndarray):
+    """``t`` of each pair ``(strings[queries[p]]`` as ``S1``, ``strings[targets[p]]``), shape (p,).
+
+    Pairs are sorted by query and packed into bins of about ``_BIN_SYMBOLS`` symbols (the
+    bin's distinct queries and targets); each bin is one generalized suffix array, and each
+    of its queries one pass over it.
+    """
+    out = np.zeros(queries.size, dtype=np.int64)
+    if not queries.size:
+        return out
+    order = np.argsort(queries, kind="stable")
+    q, t = queries[order], targets[order]
+    new_q = np.r_[True, q[1:] != q[:-1]]
+    # A bin closes before the query whose pairs would take it past the budget.
+    size = np.array([s.size for s in strings], dtype=np.int64)
+    cost = np.where(new_q, size[q], 0) + size[t]
+    total, current = 0, 0
+    starts = np.flatnonzero(new_q)
+    ends = np.r_[starts[1:], q.size]
+    bin_of = np.zeros(q.size, dtype=np.int64)
+    for lo, hi in zip(starts.tolist(), ends.tolist(), strict=True):
+        c = int(cost[lo:hi].sum())
+        if total and total + c > _BIN_SYMBOLS:
+            current, total = current + 1, 0
+        total += c
+        bin_of[lo:hi] = current
+    for b in range(current + 1):
+        sel = np.flatnonzero(bin_of == b)
+        bq, inv_q = np.unique(q[sel], return_inverse=True)
+        bt, inv_t = np.unique(t[sel], return_inverse=True)
+        ix = _build_index([strings[i] for i in bq] + [strings[j] for j in bt])
+        rows = np.stack([_query_row(ix, a)[1] for a in range(bq.size)])
+        out[order[sel]] = rows[inv_q, bq.size + inv_t]
+    return out
+
+
+def _ending_alike(strings, last, contents, part, rows_of, outside, ct) -> None:
+    """Fill ``ct`` (shape (a, c)) with ``t`` of the pairs ``(rows_of[i], part[j])`` that end
+    with the same symbol, where the transposed value may differ (module docstring).
+
+    Identical strings need nothing (swapping equal strings changes no suffix), and a query
+    that is a copy of another is compared once: a corpus that grows by copies is full of
+    both.
+    """
+    qs, ts = [], []
+    for sym in np.unique(last[part][last[part] >= 0]):
+        targets = np.flatnonzero(last[part] == sym)
+        queries = np.flatnonzero(outside & (last[rows_of] == sym))
+        if queries.size:
+            qs.append(np.repeat(queries, targets.size))
+            ts.append(np.tile(targets, queries.size))
+    if not qs:
+        return
+    qi, tj = np.concatenate(qs), np.concatenate(ts)
+    differ = contents[rows_of[qi]] != contents[part[tj]]
+    qi, tj = qi[differ], tj[differ]
+    # One computation per (query content, target): ``contents`` holds the first string
+    # with the same symbols.
+    rep = contents[rows_of[qi]]
+    key = rep.astype(np.int64) * part.size + tj
+    uniq, inv = np.unique(key, return_inverse=True)
+    ct[qi, tj] = _pairs_t(strings, uniq // part.size, part[uniq % part.size])[inv]
+
+
+def _contents(strings: list[np.ndarray]) -> np.ndarray:
+    """For each string, the index of the first string with the same symbols, shape (m,)."""
+    first: dict[bytes, int] = {}
+    return np.array([first.setdefault(s.tobytes(), i) for i, s in enumerate(strings)], np.intp)
+
+
+def similarity_lines(strings, lines, *, against=None, chunk: int = 256):
+    """Rows and columns ``lines`` of ``similarity_matrix(strings)``, a chunk at a time.
+
+    What a changed corpus needs: the similarities of new strings to all (rows) and of the
+    others to the new ones (columns), without the pairs of old strings, which have not
+    changed.  One generalized suffix array over all strings serves every chunk.  Columns are
+    the rows transposed, except ``t`` of pairs whose strings end with the same symbol (the
+    only pairs where ``t`` depends on the order, see the module docstring): those are
+    computed with the other string as ``S1``, on small indexes of the strings ending alike.
+
+    Parameters
+    ----------
+    strings : sequence of array_like of int, length m
+    lines : array_like of int, shape (n,)
+        Distinct indices into ``strings``.
+    against : array_like of int, shape (a,), optional
+        The strings whose entries of the columns are wanted (default: all ``m``).
+    chunk : int, default 256
+        Lines per yielded chunk (memory is about 64 bytes times ``chunk * m``).
+
+    Yields
+    ------
+    part : ndarray of intp, shape (c,)
+        The lines of this chunk (a slice of ``lines``, in order).
+    rows : SimilarityBatch, arrays of shape (c, m)
+        ``similarity_matrix(strings)[part, :]``.
+    cols : SimilarityBatch, arrays of shape (a, c)
+        ``similarity_matrix(strings)[against][:, part]``.
+
+    Examples
+    --------
+    >>> s = [[1, 2, 1], [2, 1], [3, 4]]
+    >>> [(part.tolist(), rows.t.tolist(), cols.t.tolist())
+    ...  for part, rows, cols in similarity_lines(s, [1])]
+    [([1], [[3, 2, 0]], [[4], [2], [0]])]
+    """
+    ss = _as_strings(strings, "strings")
+    m = len(ss)
+    idx = _check_lines(lines, m, "lines")
+    rows_of = np.arange(m) if against is None else _check_lines(against, m, "against")
+    if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
+        raise ValueError(f"'chunk' must be an integer >= 1 (got {chunk!r})")
+    if idx.size == 0:
+        return
+    ix = _build_index(ss)
+    sizes = ix.lengths
+    # The last symbol of each string, -1 for an empty one (which matches nothing anyway).
+    last = np.where(sizes > 0, ix.text[np.maximum(ix.starts + sizes - 1, 0)], -1)
+    contents = _contents(ss)
+    for lo in range(0, idx.size, chunk):
+        part = idx[lo : lo + chunk]
+        rl = np.zeros((part.size, m), dtype=np.int64)
+        rt = np.zeros((part.size, m), dtype=np.int64)
+        for a, i in enumerate(part):
+            rl[a], rt[a] = _query_row(ix, int(i))
+        cl, ct = rl.T[rows_of], rt.T[rows_of]
+        in_part = np.full(m, -1, dtype=np.intp)
+        in_part[part] = np.arange(part.size)
+        # Pairs inside the chunk are known both ways already.
+        inside = np.flatnonzero(in_part[rows_of] >= 0)
+        ct[inside] = rt[in_part[rows_of[inside]]][:, part]
+        outside = in_part[rows_of] < 0
+        _ending_alike(ss, last, contents, part, rows_of, outside, ct)
+        f = sizes[part][:, None]
+        mlm, srp = _eq4(rl, rt, f, sizes[None, :])
+        rows = SimilarityBatch(rl, rt, mlm, srp)
+        mlm, srp = _eq4(cl, ct, sizes[rows_of][:, None], f.T)
+        yield part, rows, SimilarityBatch(cl, ct, mlm, srp)

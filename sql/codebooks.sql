@@ -1,8 +1,11 @@
 -- name: replace_set -> write
 -- A codebook set and its trees replace any earlier set of the same id (and what was
--- encoded with it, which no longer matches).
+-- encoded with it, which no longer matches: neighbour lists are kept up to date
+-- incrementally on the promise that no row outlives the strings it was computed from).
 DELETE FROM frame_codes WHERE codebook_id = $codebook_id;
 DELETE FROM motion_strings WHERE codebook_id = $codebook_id;
+DELETE FROM neighbors WHERE codebook_id = $codebook_id;
+DELETE FROM subclip_index WHERE codebook_id = $codebook_id;
 DELETE FROM pose_histograms WHERE codebook_id = $codebook_id;
 DELETE FROM codebooks WHERE codebook_id = $codebook_id;
 DELETE FROM codebook_sets WHERE codebook_id = $codebook_id;

@@ -1,5 +1,6 @@
--- name: strings_at -> rows
--- Every clip's full-body motion string at one level of a codebook.
+-- name: string_columns -> arrow
+-- Every clip's full-body motion string at one level of a codebook, as Arrow list columns
+-- (no Python object per symbol).
 SELECT clip_id, symbols, run_starts, run_lengths FROM motion_strings
 WHERE codebook_id = $codebook_id AND level = $level AND part = 'full' ORDER BY clip_id;
 
@@ -12,6 +13,18 @@ ORDER BY s.created_at DESC LIMIT 1;
 -- name: replace_neighbors -> write
 -- The staged neighbour lists replace those of the same codebook and level.
 DELETE FROM neighbors WHERE codebook_id = $codebook_id AND level = $level;
+INSERT INTO neighbors BY NAME SELECT * FROM staged_neighbors;
+
+-- name: neighbor_lists -> arrow
+-- The stored neighbour lists of a codebook level, each best first.
+SELECT clip_id, neighbor_id, srp, mlm FROM neighbors
+WHERE codebook_id = $codebook_id AND level = $level ORDER BY clip_id, rank;
+
+-- name: update_neighbors -> write
+-- The staged lists replace those of the staged cleared clips (an incremental refresh: every
+-- other list stays as it is).
+DELETE FROM neighbors WHERE codebook_id = $codebook_id AND level = $level
+    AND clip_id IN (SELECT clip_id FROM staged_cleared);
 INSERT INTO neighbors BY NAME SELECT * FROM staged_neighbors;
 
 -- name: replace_subclip_index -> write

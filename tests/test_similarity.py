@@ -18,6 +18,7 @@ from mocapdb.kernels import similarity as sim  # noqa: E402
 from mocapdb.kernels.similarity import (  # noqa: E402
     Similarity,
     similarity,
+    similarity_lines,
     similarity_many,
     similarity_matrix,
     suffix_tables,
@@ -314,3 +315,48 @@ def test_bad_strings_are_rejected(s1, match):
 def test_bad_collections_are_rejected(strings, match):
     with pytest.raises(ValueError, match=match):
         similarity_matrix([[1, 2]], strings)
+
+
+# -- rows and columns of the matrix for a changed corpus (incremental neighbour lists) ----
+
+CORPORA = st.lists(st.lists(st.integers(0, 3), max_size=8), min_size=1, max_size=10)
+
+
+@settings(max_examples=150, deadline=None)
+@given(CORPORA, st.data())
+def test_similarity_lines_equal_the_matrix(strings, data):
+    # A 4-symbol alphabet makes strings that end alike (t asymmetric) and exact copies.
+    m = len(strings)
+    lines = data.draw(st.lists(st.integers(0, m - 1), min_size=1, unique=True))
+    against = sorted(data.draw(st.lists(st.integers(0, m - 1), unique=True)))
+    chunk = data.draw(st.integers(1, 3))
+    full = similarity_matrix(strings)
+    seen = []
+    for part, rows, cols in similarity_lines(strings, lines, against=against, chunk=chunk):
+        seen += part.tolist()
+        for got, want in zip(rows, full, strict=True):
+            np.testing.assert_array_equal(got, want[part])
+        for got, want in zip(cols, full, strict=True):
+            np.testing.assert_array_equal(got, want[against][:, part])
+    assert seen == lines
+
+
+def test_similarity_lines_on_shared_tails():
+    # t of [0, 0, 0, 0] against [0, 0] is 3, the other way 4 (module docstring).
+    ((part, rows, cols),) = similarity_lines([[0, 0, 0, 0], [0, 0]], [1])
+    assert rows.t.tolist() == [[4, 3]] and cols.t.tolist() == [[3], [3]]
+
+
+@pytest.mark.parametrize(
+    "lines, kwargs, match",
+    [
+        ([2], {}, r"'lines' must be distinct indices in \[0, 2\)"),
+        ([0, 0], {}, "'lines' must be distinct"),
+        ([0.5], {}, "'lines' must be 1-D integer indices"),
+        ([0], {"against": [-1]}, "'against' must be distinct"),
+        ([0], {"chunk": 0}, "'chunk' must be an integer >= 1"),
+    ],
+)
+def test_similarity_lines_rejects(lines, kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        list(similarity_lines([[1, 2], [2, 3]], lines, **kwargs))

@@ -32,7 +32,8 @@ from mocapdb.ingest.asf import read_asf
 from mocapdb.ingest.bvh import read_bvh
 from mocapdb.ingest.scan import clip_id_of, format_of, skeleton_candidates
 from mocapdb.kernels.features import Representation, SkeletonLayout, features
-from mocapdb.kernels.similarity import similarity_many, similarity_matrix
+from mocapdb.kernels.nearest import Lists, update_lists
+from mocapdb.kernels.similarity import similarity_many
 from mocapdb.kernels.subclip import SubclipIndex, query_from_frames
 from mocapdb.kernels.tsvq import encode_greedy
 from mocapdb.models.registry import method as method_of
@@ -137,10 +138,26 @@ def default_codebook(corpus: Corpus) -> str:
 
 def corpus_strings(corpus: Corpus, codebook_id: str, level: int):
     """(clip ids, their full-body motion strings) at one level of a codebook set."""
-    rows = corpus.q.retrieval.strings_at(codebook_id=codebook_id, level=level)
-    if not rows:
+    ids, symbols, _, _ = _string_table(corpus, codebook_id, level)
+    return ids, symbols
+
+
+def _string_table(corpus: Corpus, codebook_id: str, level: int):
+    """(clip ids, symbols, run starts, run lengths) of every full-body string at a level."""
+    t = corpus.q.retrieval.string_columns(codebook_id=codebook_id, level=level)
+    if t.num_rows == 0:
         raise MocapdbError(f"codebook {codebook_id!r} has no motion strings at level {level}")
-    return [r[0] for r in rows], [np.asarray(r[1], np.int64) for r in rows]
+    ids = t.column("clip_id").to_pylist()
+    return ids, *(_split_lists(t.column(c)) for c in ("symbols", "run_starts", "run_lengths"))
+
+
+def _split_lists(column: pa.ChunkedArray) -> list[np.ndarray]:
+    """An Arrow list column as one int64 array per row, cut at its offsets (one Python
+    object per row, not per value: at x16 the strings hold 2M symbols)."""
+    arr = column.combine_chunks()
+    values = arr.flatten().to_numpy().astype(np.int64)
+    offsets = arr.offsets.to_numpy()
+    return np.split(values, offsets[1:-1] - offsets[0])
 
 
 def similar(
@@ -182,35 +199,55 @@ def top_k(ids: list[str], score: np.ndarray, skip: str | None, k: int) -> list[i
 
 
 def refresh_neighbors(
-    corpus: Corpus, codebook_id: str | None = None, *, level: int = DEFAULT_LEVEL, k: int = 10
+    corpus: Corpus,
+    codebook_id: str | None = None,
+    *,
+    level: int = DEFAULT_LEVEL,
+    k: int = 10,
+    full: bool = False,
 ) -> int:
-    """Recompute the ``neighbors`` table (top ``k`` by SRP) for every clip; return rows."""
+    """Bring the ``neighbors`` table (top ``k`` by SRP) up to date; return the rows written.
+
+    Incremental (``kernels/nearest.py``): clips without a list get one from their row
+    against all, a stored list is rewritten only when a clip without a list enters it (or it
+    lost a member), and no pair of two listed clips is compared again.  This relies on every
+    writer of ``motion_strings`` deleting the rows of a string it replaces and the rows
+    naming it (ingest and codebook refits do).  ``full`` computes every list again; both give
+    the same rows.
+    """
     codebook_id = codebook_id or default_codebook(corpus)
     ids, strings = corpus_strings(corpus, codebook_id, level)
-    res = similarity_matrix(strings)  # every clip against every clip, one index
-    srp = res.srp.astype(float)
-    np.fill_diagonal(srp, -np.inf)
-    names = np.array(ids)
-    n_keep = min(k, len(ids) - 1)
-    order = np.array([np.lexsort((names, -srp[i]))[:n_keep] for i in range(len(ids))], int)
-    order = order.reshape(len(ids), n_keep)
-    rows_i = np.repeat(np.arange(len(ids)), n_keep)
-    cols = order.ravel()
-    n = rows_i.size
+    old = Lists.empty() if full else _stored_lists(corpus, codebook_id, level)
+    upd = update_lists(ids, strings, old, k=k)
+    lists = upd.lists
+    n = len(lists)
     table = pa.table(
         {
-            "clip_id": names[rows_i],
-            "neighbor_id": names[cols],
-            "rank": np.tile(np.arange(1, n_keep + 1), len(ids)),
-            "srp": res.srp[rows_i, cols].astype(float),
-            "mlm": res.mlm[rows_i, cols].astype(float),
+            "clip_id": lists.clip_id,
+            "neighbor_id": lists.neighbor_id,
+            "rank": lists.rank,
+            "srp": lists.srp,
+            "mlm": lists.mlm,
             "level": np.full(n, level),
             "codebook_id": np.full(n, codebook_id),
         }
     )
-    with corpus.staged(staged_neighbors=table), corpus.transaction():
-        corpus.q.retrieval.replace_neighbors(codebook_id=codebook_id, level=level)
+    key = {"codebook_id": codebook_id, "level": level}
+    if full:
+        with corpus.staged(staged_neighbors=table), corpus.transaction():
+            corpus.q.retrieval.replace_neighbors(**key)
+    elif upd.cleared.size:
+        cleared = pa.table({"clip_id": upd.cleared})
+        with corpus.staged(staged_neighbors=table, staged_cleared=cleared), corpus.transaction():
+            corpus.q.retrieval.update_neighbors(**key)
     return n
+
+
+def _stored_lists(corpus: Corpus, codebook_id: str, level: int) -> Lists:
+    t = corpus.q.retrieval.neighbor_lists(codebook_id=codebook_id, level=level)
+    col = {name: t.column(name).to_numpy() for name in t.column_names}
+    rank = np.zeros(t.num_rows, dtype=np.int64)  # re-ranked by the kernel
+    return Lists(col["clip_id"], col["neighbor_id"], rank, col["srp"], col["mlm"])
 
 
 # -- a model's clip vectors ---------------------------------------------------------------
@@ -272,11 +309,9 @@ class SubclipHit:
 
 def build_index(corpus: Corpus, codebook_id: str, level: int = DEFAULT_LEVEL) -> SubclipIndex:
     """Build the sub-clip index of a codebook level from ``motion_strings`` and store it."""
-    rows = corpus.q.retrieval.strings_at(codebook_id=codebook_id, level=level)
-    if not rows:
-        raise MocapdbError(f"codebook {codebook_id!r} has no motion strings at level {level}")
+    ids, symbols, starts, lengths = _string_table(corpus, codebook_id, level)
     index = SubclipIndex.build(
-        {r[0]: (np.asarray(r[1], np.int64), np.asarray(r[2]), np.asarray(r[3])) for r in rows}
+        dict(zip(ids, zip(symbols, starts, lengths, strict=True), strict=True))
     )
     with corpus.staged(staged_index=stored.index_rows(index)), corpus.transaction():
         corpus.q.retrieval.replace_subclip_index(codebook_id=codebook_id, level=level)
