@@ -240,6 +240,21 @@ def _clip_id_array(ids: list) -> np.ndarray:
 # Kernels
 
 
+def _dense(symbols: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(sorted distinct symbols, each symbol's rank among them), like ``np.unique`` with
+    ``return_inverse``, in linear time when the symbols span a small range (codewords do):
+    a presence table instead of a sort, which grows as N log N."""
+    if symbols.size == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    lo, hi = int(symbols.min()), int(symbols.max())
+    if hi - lo >= 4 * symbols.size + 65536:
+        return np.unique(symbols, return_inverse=True)
+    present = np.zeros(hi - lo + 1, dtype=bool)
+    present[symbols - lo] = True
+    rank = np.cumsum(present, dtype=np.int64) - 1
+    return np.flatnonzero(present).astype(np.int64) + lo, rank[symbols - lo]
+
+
 def _first_difference(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Column of the first difference of each row pair, and whether there is one.
 
@@ -334,13 +349,50 @@ class SubclipIndex:
         return cls._from_parts(ids, syms, starts, lengths)
 
     @classmethod
+    def build_flat(cls, clip_ids, sizes, symbols, run_starts, run_lengths) -> SubclipIndex:
+        """:meth:`build` from the strings laid end to end, checked as whole arrays.
+
+        The columnar form a table hands over: no Python object per clip besides its id, so
+        the build costs the suffix sort and a few passes over the symbols.
+
+        Parameters
+        ----------
+        clip_ids : sequence, shape (m,)
+            All integers or all strings.
+        sizes : array_like of int, shape (m,)
+            Runs of each clip; clip ``c`` holds entries ``sum(sizes[:c])`` onwards.
+        symbols, run_starts, run_lengths : array_like of int, shape (sum(sizes),)
+
+        Returns
+        -------
+        SubclipIndex
+            Equal, array by array, to :meth:`build` of the same strings.
+        """
+        ids = list(clip_ids)
+        n_runs = _as_ints(sizes, "sizes")
+        if n_runs.size != len(ids) or (n_runs.size and n_runs.min() < 0):
+            raise ValueError(
+                f"'sizes' must hold one count >= 0 per clip ({len(ids)}) (got {n_runs.size})"
+            )
+        s, rs, rl = _check_runs(symbols, run_starts, run_lengths, name="'symbols'")
+        if s.size != int(n_runs.sum()):
+            raise ValueError(f"'sizes' must add up to the {s.size} symbols (got {n_runs.sum()})")
+        return cls._from_flat(ids, n_runs, s, rs, rl)
+
+    @classmethod
     def _from_parts(cls, ids, syms, starts, lengths) -> SubclipIndex:
+        sizes = np.array([s.size for s in syms], dtype=np.int64)
+        if not ids:
+            return cls._from_flat(ids, sizes, *(np.zeros(0, dtype=np.int64),) * 3)
+        flat = (np.concatenate(x) for x in (syms, starts, lengths))
+        return cls._from_flat(ids, sizes, *flat)
+
+    @classmethod
+    def _from_flat(cls, ids, sizes, flat, flat_starts, flat_lengths) -> SubclipIndex:
         clip_ids = _clip_id_array(ids)
         m = len(ids)
-        sizes = np.array([s.size for s in syms], dtype=np.int64)
         n = int(sizes.sum()) + m
-        flat = np.concatenate(syms) if m else np.zeros(0, dtype=np.int64)
-        alphabet, ranks = np.unique(flat, return_inverse=True)
+        alphabet, ranks = _dense(flat)
         k = alphabet.size
         if n >= _INT32_MAX or k + m >= _INT32_MAX:
             raise ValueError(
@@ -368,9 +420,8 @@ class SubclipIndex:
         )
         run_start = np.zeros(n, dtype=np.int32)
         run_length = np.zeros(n, dtype=np.int32)
-        if m:
-            run_start[~is_sep] = np.concatenate(starts)
-            run_length[~is_sep] = np.concatenate(lengths)
+        run_start[~is_sep] = flat_starts
+        run_length[~is_sep] = flat_lengths
         return cls(clip_ids, alphabet, text, sa, lcp, clip, run, run_start, run_length)
 
     def to_arrays(self) -> dict[str, np.ndarray]:

@@ -71,13 +71,16 @@ def index_rows(index: SubclipIndex) -> pa.Table:
 
 def load_index(con, codebook_id: str, level: int) -> SubclipIndex | None:
     """The stored sub-clip index of a codebook level, or None when none was built."""
-    rows = sql.bind(con).retrieval.subclip_arrays(codebook_id=codebook_id, level=level)
-    if not rows:
+    t = sql.bind(con).retrieval.subclip_arrays(codebook_id=codebook_id, level=level)
+    if t.num_rows == 0:
         return None
-    arrays = {
-        name: (np.array(texts, dtype=object) if texts is not None else np.asarray(ints, np.int64))
-        for name, ints, texts in rows
-    }
+    arrays = {}
+    for i, name in enumerate(t.column("name").to_pylist()):
+        ints, texts = t.column("ints")[i], t.column("texts")[i]
+        if texts.is_valid:
+            arrays[name] = np.array(texts.as_py(), dtype=object)
+        else:  # the values of one list, without a Python int each
+            arrays[name] = ints.values.to_numpy(zero_copy_only=False).astype(np.int64)
     return SubclipIndex.from_arrays(arrays)
 
 

@@ -33,8 +33,8 @@ DELETE FROM subclip_index WHERE codebook_id = $codebook_id AND level = $level;
 INSERT INTO subclip_index SELECT $codebook_id, $level, name, ints, texts, now()::TIMESTAMP
 FROM staged_index;
 
--- name: subclip_arrays -> rows
--- The stored arrays of a sub-clip index.
+-- name: subclip_arrays -> arrow
+-- The stored arrays of a sub-clip index (Arrow lists: a stored index is millions of values).
 SELECT name, ints, texts FROM subclip_index WHERE codebook_id = $codebook_id AND level = $level;
 
 -- name: subclip_built_at -> value

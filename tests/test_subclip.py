@@ -217,6 +217,34 @@ def test_add_equals_a_full_rebuild(copied):
     assert SubclipIndex.build({}).add(more).search(query)[0].clip_id == "D"
 
 
+def test_build_flat_equals_build(copied):
+    strings, index = copied
+    strings = {**strings, "E": runs_of(np.zeros(0, dtype=np.int64), np.random.default_rng(0))}
+    flat = SubclipIndex.build_flat(
+        list(strings),
+        [len(v[0]) for v in strings.values()],
+        *(np.concatenate([v[i] for v in strings.values()]) for i in range(3)),
+    )
+    for name, arr in SubclipIndex.build(strings).to_arrays().items():
+        np.testing.assert_array_equal(flat.to_arrays()[name], arr, err_msg=name)
+    empty = SubclipIndex.build_flat([], [], [], [], [])
+    assert empty.n_clips == 0 and empty.search([1, 2, 3]) == []
+
+
+@pytest.mark.parametrize(
+    "args, match",
+    [
+        ((["a"], [2, 1], [1, 2], [1, 2], [1, 1]), r"'sizes' must hold one count >= 0 per clip"),
+        ((["a"], [3], [1, 2], [1, 2], [1, 1]), "'sizes' must add up to the 2 symbols"),
+        ((["a"], [2], [1, 2], [1, 2], [1, 0]), "run_lengths must be >= 1"),
+        ((["a"], [2], [1, 2], [1], [1, 1]), "must have the same length"),
+    ],
+)
+def test_bad_build_flat(args, match):
+    with pytest.raises(ValueError, match=match):
+        SubclipIndex.build_flat(*args)
+
+
 def test_suffix_and_lcp_arrays_are_those_of_the_text():
     rng = np.random.default_rng(4)
     strings = {i: runs_of(rng.integers(0, 3, size=int(rng.integers(0, 12))), rng) for i in range(5)}

@@ -138,26 +138,23 @@ def default_codebook(corpus: Corpus) -> str:
 
 def corpus_strings(corpus: Corpus, codebook_id: str, level: int):
     """(clip ids, their full-body motion strings) at one level of a codebook set."""
-    ids, symbols, _, _ = _string_table(corpus, codebook_id, level)
-    return ids, symbols
+    t = _string_columns(corpus, codebook_id, level)
+    values, sizes = _flat_lists(t.column("symbols"))
+    return t.column("clip_id").to_pylist(), np.split(values, np.cumsum(sizes)[:-1])
 
 
-def _string_table(corpus: Corpus, codebook_id: str, level: int):
-    """(clip ids, symbols, run starts, run lengths) of every full-body string at a level."""
+def _string_columns(corpus: Corpus, codebook_id: str, level: int) -> pa.Table:
     t = corpus.q.retrieval.string_columns(codebook_id=codebook_id, level=level)
     if t.num_rows == 0:
         raise MocapdbError(f"codebook {codebook_id!r} has no motion strings at level {level}")
-    ids = t.column("clip_id").to_pylist()
-    return ids, *(_split_lists(t.column(c)) for c in ("symbols", "run_starts", "run_lengths"))
+    return t
 
 
-def _split_lists(column: pa.ChunkedArray) -> list[np.ndarray]:
-    """An Arrow list column as one int64 array per row, cut at its offsets (one Python
-    object per row, not per value: at x16 the strings hold 2M symbols)."""
+def _flat_lists(column: pa.ChunkedArray) -> tuple[np.ndarray, np.ndarray]:
+    """An Arrow list column as (every value as int64, each row's length): no Python object
+    per value, where a stored corpus holds millions."""
     arr = column.combine_chunks()
-    values = arr.flatten().to_numpy().astype(np.int64)
-    offsets = arr.offsets.to_numpy()
-    return np.split(values, offsets[1:-1] - offsets[0])
+    return arr.flatten().to_numpy().astype(np.int64), np.diff(arr.offsets.to_numpy())
 
 
 def similar(
@@ -309,9 +306,12 @@ class SubclipHit:
 
 def build_index(corpus: Corpus, codebook_id: str, level: int = DEFAULT_LEVEL) -> SubclipIndex:
     """Build the sub-clip index of a codebook level from ``motion_strings`` and store it."""
-    ids, symbols, starts, lengths = _string_table(corpus, codebook_id, level)
-    index = SubclipIndex.build(
-        dict(zip(ids, zip(symbols, starts, lengths, strict=True), strict=True))
+    t = _string_columns(corpus, codebook_id, level)
+    (symbols, sizes), (starts, _), (lengths, _) = (
+        _flat_lists(t.column(c)) for c in ("symbols", "run_starts", "run_lengths")
+    )
+    index = SubclipIndex.build_flat(
+        t.column("clip_id").to_pylist(), sizes, symbols, starts, lengths
     )
     with corpus.staged(staged_index=stored.index_rows(index)), corpus.transaction():
         corpus.q.retrieval.replace_subclip_index(codebook_id=codebook_id, level=level)
