@@ -19,7 +19,7 @@ and growth exponents (slope of log time on log clips over the scales) per additi
 
 Usage:
     python bench/neighbors.py --db mocap.duckdb [--codebook hdm05:strings] [--level 12]
-        [--scales 1,4,16] [--reps 3] [--full-reps-max-scale 16]
+        [--scales 1,4,16] [--big-scales 64] [--reps 3]
         [--out bench/results/neighbors.json]
 """
 
@@ -163,20 +163,17 @@ def row_text(r) -> str:
     )
 
 
-def exponents(results):
-    """Slope of log(median time) on log(clips) over the scales, per addition and measure."""
+def exponents(results, min_scale: int = 1):
+    """Slope of log(median time) on log(clips) over the scales >= ``min_scale``, per
+    addition and measure."""
     out = {}
     for name in dict.fromkeys(r["added"] for r in results):
-        rs = [r for r in results if r["added"] == name]
-        if len(rs) < 2:
-            continue
-        x = np.log([r["clips"] for r in rs])
         e = {}
         for key in ("incremental_median_s", "full_median_s", "index_build_median_s"):
-            if all(r[key] for r in rs):
-                e[key.replace("_median_s", "")] = float(
-                    np.polyfit(x, np.log([r[key] for r in rs]), 1)[0]
-                )
+            rs = [r for r in results if r["added"] == name and r[key] and r["scale"] >= min_scale]
+            if len(rs) > 1:
+                x, y = np.log([r["clips"] for r in rs]), np.log([r[key] for r in rs])
+                e[key.replace("_median_s", "")] = round(float(np.polyfit(x, y, 1)[0]), 3)
         out[name] = e
     return out
 
@@ -189,7 +186,9 @@ def main(argv=None):
     ap.add_argument("--scales", default="1,4,16")
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument(
-        "--full-reps-at-16", type=int, default=None, help="fewer full refreshes at x16 and up"
+        "--big-scales",
+        default="",
+        help="more scales (e.g. 64) with only the fixed-size additions and no full refresh",
     )
     ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "neighbors.json"))
     args = ap.parse_args(argv)
@@ -200,12 +199,15 @@ def main(argv=None):
     results = []
     with tempfile.TemporaryDirectory(prefix="nbr-bench-") as tmp:
         for scale in (int(s) for s in args.scales.split(",")):
-            full_reps = args.reps
-            if scale >= 16 and args.full_reps_at_16 is not None:
-                full_reps = args.full_reps_at_16
-            results += run_scale(src, scale, adds, args, Path(tmp), rng, full_reps)
-    exp = exponents(results)
-    print("growth exponents (log time / log clips):", json.dumps(exp, indent=1))
+            results += run_scale(src, scale, adds, args, Path(tmp), rng, args.reps)
+        for scale in (int(s) for s in args.big_scales.split(",") if s):
+            results += run_scale(src, scale, adds[:2], args, Path(tmp), rng, 0)
+    # From x4 on, "392 more" is a fixed-size addition; at x1 it doubles the corpus.
+    exp = {"all_scales": exponents(results), "from_x4": exponents(results, 4)}
+    print("growth exponents (slope of log time on log clips):")
+    for span, per_add in exp.items():
+        for name, e in per_add.items():
+            print(f"  {span:10} +{name:5} " + "  ".join(f"{k} {v:.2f}" for k, v in e.items()))
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(
