@@ -277,9 +277,10 @@ def _first_difference(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndar
 class SubclipIndex:
     """Generalized suffix array over the motion strings of a corpus, for sub-clip search.
 
-    Build it with :meth:`build`, load it with :meth:`from_arrays`; the constructor takes the
-    arrays as :meth:`to_arrays` returns them and checks nothing.  ``m`` is the number of
-    clips, ``k`` the number of distinct symbols, ``N`` the total length plus ``m``.
+    Build it with :meth:`build` (or :meth:`build_flat` from columns), load it with
+    :meth:`from_arrays`; the constructor takes the arrays as :meth:`to_arrays` returns them
+    and checks nothing.  ``m`` is the number of clips, ``k`` the number of distinct symbols,
+    ``N`` the total length plus ``m``.
 
     Attributes
     ----------
