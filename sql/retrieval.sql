@@ -1,5 +1,6 @@
--- name: strings_at -> rows
--- Every clip's full-body motion string at one level of a codebook.
+-- name: string_columns -> arrow
+-- Every clip's full-body motion string at one level of a codebook, as Arrow list columns
+-- (no Python object per symbol).
 SELECT clip_id, symbols, run_starts, run_lengths FROM motion_strings
 WHERE codebook_id = $codebook_id AND level = $level AND part = 'full' ORDER BY clip_id;
 
@@ -14,14 +15,26 @@ ORDER BY s.created_at DESC LIMIT 1;
 DELETE FROM neighbors WHERE codebook_id = $codebook_id AND level = $level;
 INSERT INTO neighbors BY NAME SELECT * FROM staged_neighbors;
 
+-- name: neighbor_lists -> arrow
+-- The stored neighbour lists of a codebook level, each best first.
+SELECT clip_id, neighbor_id, srp, mlm FROM neighbors
+WHERE codebook_id = $codebook_id AND level = $level ORDER BY clip_id, rank;
+
+-- name: update_neighbors -> write
+-- The staged lists replace those of the staged cleared clips (an incremental refresh: every
+-- other list stays as it is).
+DELETE FROM neighbors WHERE codebook_id = $codebook_id AND level = $level
+    AND clip_id IN (SELECT clip_id FROM staged_cleared);
+INSERT INTO neighbors BY NAME SELECT * FROM staged_neighbors;
+
 -- name: replace_subclip_index -> write
 -- A rebuilt index replaces the old one of its codebook level.
 DELETE FROM subclip_index WHERE codebook_id = $codebook_id AND level = $level;
 INSERT INTO subclip_index SELECT $codebook_id, $level, name, ints, texts, now()::TIMESTAMP
 FROM staged_index;
 
--- name: subclip_arrays -> rows
--- The stored arrays of a sub-clip index.
+-- name: subclip_arrays -> arrow
+-- The stored arrays of a sub-clip index (Arrow lists: a stored index is millions of values).
 SELECT name, ints, texts FROM subclip_index WHERE codebook_id = $codebook_id AND level = $level;
 
 -- name: subclip_built_at -> value
