@@ -215,6 +215,7 @@ def refresh_neighbors(
     codebook_id = codebook_id or default_codebook(corpus)
     ids, strings = corpus_strings(corpus, codebook_id, level)
     old = Lists.empty() if full else _stored_lists(corpus, codebook_id, level)
+    corpus.release()  # the comparison reads only what was loaded: readers may get in
     upd = update_lists(ids, strings, old, k=k)
     lists = upd.lists
     n = len(lists)
