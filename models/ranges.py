@@ -36,6 +36,7 @@ from sklearn.utils.validation import check_is_fitted
 from mocapdb.models.clips import ClipSet, as_clipset
 from mocapdb.models.folds import FitLog
 from mocapdb.models.improved import ImprovedClassifier
+from mocapdb.models.range_scores import RangeScorer
 
 __all__ = ["MIXED", "RangeClassifier"]
 
@@ -181,6 +182,14 @@ class RangeClassifier(ClassifierMixin, BaseEstimator):
         check_is_fitted(self, "clf_")
         M = self.clf_.range_margins(X, starts, ends)
         return M[:, self.clf_.classes_ != MIXED]
+
+    def range_scorer(self, uncentred, points=None) -> RangeScorer:
+        """:meth:`range_margins` for many ranges of one clip whose features per
+        representation are ``uncentred`` (name -> (n_frames, n_columns)), ranges ending on
+        ``points`` (default: any frame): see
+        :class:`mocapdb.models.range_scores.RangeScorer`."""
+        check_is_fitted(self, "clf_")
+        return RangeScorer(self.clf_, uncentred, points, columns=self.clf_.classes_ != MIXED)
 
     def predict(self, X) -> np.ndarray:
         """The best real class of each whole clip."""

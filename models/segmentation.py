@@ -29,9 +29,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mocapdb.kernels.features import Representation, features
-from mocapdb.models.clips import ClipSet
+from mocapdb.kernels.features import features
 from mocapdb.models.decision import UNKNOWN
+from mocapdb.models.range_scores import RangeScorer, uncentred_name
 from mocapdb.models.registry import METHODS
 
 STEP_S = 0.2  # grid of candidate cut points (0.1 s: same accuracy, 1.3x slower)
@@ -41,7 +41,6 @@ CUT_BONUS_S = 0.083  # stage 1: reward per range, so that it over-segments
 PENALTY_S = 0.25  # stage 2: cost per range
 JOIN_MAX = 8  # stage 2: a range joins at most this many stage-1 pieces ...
 JOIN_MAX_S = 10.0  # ... and lasts at most this long (longer motions are merged runs)
-_BATCH = 256  # stage-2 candidates featurised at a time
 
 
 @dataclass(frozen=True)
@@ -85,43 +84,29 @@ def best_partition(n_points: int, first: np.ndarray, last: np.ndarray, value: np
     return path[::-1]
 
 
-def _grid_candidates(n: int, step: int, min_len: int, max_len: int):
-    grid = np.unique(np.r_[np.arange(0, n, step), n])
+def grid_points(n: int, fps: float) -> np.ndarray:
+    """The frames where candidate ranges start and end: every ``STEP_S`` seconds, and ``n``."""
+    return np.unique(np.r_[np.arange(0, n, max(1, round(STEP_S * fps))), n])
+
+
+def _grid_candidates(grid: np.ndarray, min_len: int, max_len: int):
     i, j = np.triu_indices(len(grid), 1)
     length = grid[j] - grid[i]
     keep = ((length >= min_len) & (length <= max_len)) | ((i == 0) & (j == len(grid) - 1))
-    return grid, i[keep], j[keep]
+    return i[keep], j[keep]
 
 
-def cut_points(ranger, clip: ClipSet, n: int, fps: float) -> np.ndarray:
-    """Stage 1: candidate cut frames of one clip, 0 and ``n`` included."""
-    step = max(1, round(STEP_S * fps))
-    grid, i, j = _grid_candidates(n, step, max(1, round(MIN_S * fps)), round(MAX_S * fps))
+def cut_points(ranger_scores, n: int, fps: float, *, dtype=np.float32) -> np.ndarray:
+    """Stage 1: candidate cut frames of one clip, 0 and ``n`` included, from the range
+    classifier's scorer of the clip (:meth:`RangeClassifier.range_scorer`)."""
+    grid = grid_points(n, fps)
+    i, j = _grid_candidates(grid, max(1, round(MIN_S * fps)), round(MAX_S * fps))
     length = (grid[j] - grid[i]).astype(np.float64)
-    M = ranger.range_margins(clip, grid[i], grid[j])
+    # Single precision for the one large product (candidates x support vectors x bins).
+    M = ranger_scores.margins(grid[i], grid[j], dtype=dtype)
     value = length * np.tanh(M).max(axis=1) + CUT_BONUS_S * fps
     path = best_partition(len(grid), i, j, value)  # never None: 0 -> n is a candidate
     return np.r_[grid[i[path]], n]
-
-
-def _uncentred(rep) -> str:
-    return str(dataclasses.replace(Representation.parse(rep), center=False))
-
-
-def _range_clipsets(uncentred, reps, starts, ends):
-    """The clips ``frames[a:b]`` for every range, as a ClipSet per batch, from the clip's
-    ``uncentred`` features (name -> (X, parts)): sliced, and for a centred representation
-    less each range's mean."""
-    reps = [Representation.parse(r) for r in reps]
-    parts = {str(r): uncentred[_uncentred(r)][1] for r in reps}
-    for k in range(0, len(starts), _BATCH):
-        feats = {}
-        for r in reps:
-            X = uncentred[_uncentred(r)][0]
-            batch = zip(starts[k : k + _BATCH], ends[k : k + _BATCH], strict=True)
-            sl = [X[a:b] for a, b in batch]
-            feats[str(r)] = [x - x.mean(axis=0) for x in sl] if r.center else sl
-        yield ClipSet(feats, parts, np.arange(len(sl)))
 
 
 def segment_frames(est, method: str, ranger, frames, layout, fps: float) -> list[Segment]:
@@ -132,26 +117,22 @@ def segment_frames(est, method: str, ranger, frames, layout, fps: float) -> list
     use_model = kind.has_margins and list(est.classes_) == list(ranger.classes_)
     model_reps = kind.representations(est) if use_model else []
     # Each uncentred representation once: the range classifier's are those the model's
-    # centred ones are sliced from, so one features() call serves both.
-    names = {_uncentred(r) for r in [*representations_of(ranger), *model_reps]}
-    uncentred = {r: features(frames, layout, r) for r in names}
-    ranger_reps = {r: uncentred[_uncentred(r)] for r in representations_of(ranger)}
-    clip = ClipSet(
-        {r: [X] for r, (X, _) in ranger_reps.items()},
-        {r: p for r, (_, p) in ranger_reps.items()},
-        np.array([0]),
-    )
-    cuts = cut_points(ranger, clip, n, fps)
+    # centred ones are centred from, so one features() call serves both.
+    names = {uncentred_name(r) for r in [*representations_of(ranger), *model_reps]}
+    uncentred = {r: features(frames, layout, r)[0] for r in names}
+    grid = grid_points(n, fps)  # every range below starts and ends on it
+    ranger_scores = ranger.range_scorer(uncentred, grid)
+    cuts = cut_points(ranger_scores, n, fps)
     i, j = np.triu_indices(len(cuts), 1)
     length = cuts[j] - cuts[i]
     keep = (j == i + 1) | ((j - i <= JOIN_MAX) & (length <= JOIN_MAX_S * fps))
     i, j = i[keep], j[keep]
     a, b = cuts[i], cuts[j]
-    margin = ranger.range_margins(clip, a, b)
+    margin = ranger_scores.margins(a, b)
     score = np.tanh(margin)
+    model_scores = RangeScorer(est, uncentred, grid) if use_model else None
     if use_model:
-        ranges = _range_clipsets(uncentred, model_reps, a, b)
-        margin = np.vstack([est.class_margins(cs) for cs in ranges])  # the model's own
+        margin = model_scores.margins(a, b)  # the model's own, on centred ranges
         score = score + np.tanh(margin)
     value = (b - a) * score.max(axis=1) - PENALTY_S * fps
     path = best_partition(len(cuts), i, j, value)  # never None: consecutive cuts are kept
@@ -172,25 +153,18 @@ def segment_frames(est, method: str, ranger, frames, layout, fps: float) -> list
             out[-1] = Segment(prev.first_frame, int(b[q]), name, merged)
         else:
             out.append(Segment(int(a[q]) + 1, int(b[q]), name, conf))
-    return _decide(est, out, uncentred, model_reps) if use_model else _decide(None, out)
+    return _decide(est, out, model_scores) if use_model else _decide(None, out)
 
 
-def _decide(est, segments, uncentred=None, reps=()) -> list[Segment]:
+def _decide(est, segments, scores=None) -> list[Segment]:
     """Each segment with the open-set decision on its own features (the model's rule for
     its label), or with its label as the decision when there is no rule."""
     if est is None or getattr(est, "novelty_", None) is None:
         return [dataclasses.replace(s, best_label=s.label) for s in segments]
-    a = np.array([s.first_frame - 1 for s in segments])
-    b = np.array([s.last_frame for s in segments])
+    first = np.array([s.first_frame - 1 for s in segments])
+    last = np.array([s.last_frame for s in segments])
     labels = np.array([s.label for s in segments])
-    novelty = np.concatenate(
-        [
-            est.assess(cs, labels=labels[k : k + len(cs)]).novelty
-            for k, cs in zip(
-                range(0, len(a), _BATCH), _range_clipsets(uncentred, reps, a, b), strict=True
-            )
-        ]
-    )
+    novelty = est.assess(histograms=scores.histograms(first, last), labels=labels).novelty
     out: list[Segment] = []
     for s, v in zip(segments, novelty, strict=True):
         s = dataclasses.replace(
