@@ -44,9 +44,10 @@ def _worker(args) -> None:
     segment_task(tasks[0])  # artefacts are loaded once per worker, as in the job
     out = {}
     for t in tasks:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         segs = segment_task(t)
-        out[t.clip_id] = (time.perf_counter() - t0, [tuple(vars(s).values()) for s in segs])
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        out[t.clip_id] = (wall, [tuple(vars(s).values()) for s in segs], cpu)
     Path(args.out).write_bytes(pickle.dumps(out))
 
 
@@ -184,9 +185,17 @@ def main():
     finally:
         subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(base)])
 
-    seconds = {
-        n: float(np.median([sum(v[0] for v in r.values()) for r in rs])) for n, rs in runs.items()
+    cpu = {
+        n: float(np.median([sum(v[2] for v in r.values()) for r in rs])) for n, rs in runs.items()
     }
+
+    def median_total(field):
+        return {
+            n: float(np.median([sum(v[field] for v in r.values()) for r in rs]))
+            for n, rs in runs.items()
+        }
+
+    seconds, cpu = median_total(0), median_total(2)
     same_label, same_best, clips = [], [], []
     for t in tasks:
         old, new = runs["base"][0][t.clip_id][1], runs["new"][0][t.clip_id][1]
@@ -198,6 +207,8 @@ def main():
             "clip": t.clip_id, "frames": frames[t.clip_id],
             "base_s": float(np.median([r[t.clip_id][0] for r in runs["base"]])),
             "new_s": float(np.median([r[t.clip_id][0] for r in runs["new"]])),
+            "base_cpu_s": float(np.median([r[t.clip_id][2] for r in runs["base"]])),
+            "new_cpu_s": float(np.median([r[t.clip_id][2] for r in runs["new"]])),
             "same_label": same_label[-1] / frames[t.clip_id],
             "base_segments": len(old), "new_segments": len(new),
         })  # fmt: skip
@@ -210,6 +221,10 @@ def main():
         "seconds": seconds,
         "frames_per_s": {n: total / s for n, s in seconds.items()},
         "speedup": seconds["base"] / seconds["new"],
+        # CPU time of the worker process: what a core spends, less sensitive to other load.
+        "cpu_seconds": cpu,
+        "cpu_frames_per_s": {n: total / s for n, s in cpu.items()},
+        "cpu_speedup": cpu["base"] / cpu["new"],
         "all_seconds": {n: [sum(v[0] for v in r.values()) for r in rs] for n, rs in runs.items()},
         "same_label_frames": sum(same_label) / total,
         "same_best_label_frames": sum(same_best) / total,
@@ -220,11 +235,15 @@ def main():
     out.write_text(json.dumps(report, indent=2))
     print(f"\nsegment_task on {len(tasks)} long clips ({total:,} frames), one core, median of "
           f"{args.reps}; base {commit[:10]}")  # fmt: skip
-    print(f"{'segmenter':10s} {'s':>7s} {'frames/s':>9s} {'speed-up':>9s}")
+    print(
+        f"{'segmenter':10s} {'wall s':>7s} {'frames/s':>9s} {'speed-up':>9s} "
+        f"{'CPU s':>7s} {'frames/s':>9s} {'speed-up':>9s}"
+    )
     for n in impls:
         print(
             f"{n:10s} {seconds[n]:7.1f} {total / seconds[n]:9,.0f} "
-            f"{seconds['base'] / seconds[n]:8.2f}x"
+            f"{seconds['base'] / seconds[n]:8.2f}x {cpu[n]:7.1f} {total / cpu[n]:9,.0f} "
+            f"{cpu['base'] / cpu[n]:8.2f}x"
         )
     print(
         f"frames with the same label as base: {report['same_label_frames']:.2%} "

@@ -7,17 +7,18 @@ of ``L`` frames used to cost ``L`` greedy encodings (:func:`mocapdb.kernels.tsvq
 the candidates overlap, so each frame was encoded some 30 times. Here a greedy decision is
 written as a linear test: at node ``k`` with plane ``(w_k, t_k)`` (relative to the root
 centroid ``o``) a frame ``x`` of a range with mean ``m`` goes right when
-``(x - m - o) . w_k > t_k``, that is when ``z_k(x) - z_k(m) > c_k`` with ``z_k(x) = x . w_k``
-and ``c_k = t_k + o . w_k``. ``z(x)`` for every frame and node is one matrix product, and
-``z(m)`` is the mean of ``z`` over the range (linearity), a difference of prefix sums.
+``(x - m - o) . w_k > t_k``, that is when ``z_k(x) - z_k(m) > t_k + o . w_k`` with
+``z_k(x) = (x - o) . w_k``. ``z`` for every frame and node is one matrix product
+(:func:`project`), and ``z(m)`` is the mean of ``z`` over the range (linearity), a
+difference of running sums.
 
 Each (frame, range) pair is then walked down the tree on these precomputed scalars, one
 gather per level, instead of a d-dimensional dot product per level: the cost per range is
 its length times the depth, with no per-range encoding call. (Bounding ``z(m)`` over the
 ranges that hold a frame, to settle most frames once, was tried: the candidate ranges of a
 real clip differ so much that 97% of frames stayed undecided.) The result equals encoding
-each centred range on its own, up to the rounding of decisions within ~1e-6 of a plane
-(float64 here, float32 there).
+each centred range on its own up to rounding: a decision within ~1e-6 of its plane may
+differ (float64 here, float32 in the encoder).
 
 Node order is heap order: level ``l``'s node ``i`` is column ``2**l - 1 + i``.
 """
@@ -26,11 +27,19 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["centred_range_counts", "greedy_codes", "range_counts", "tree_planes"]
+__all__ = [
+    "centred_range_counts",
+    "centred_thresholds",
+    "greedy_codes",
+    "project",
+    "range_counts",
+    "range_means",
+    "tree_planes",
+]
 
 
-def tree_planes(centroids, level: int) -> tuple[np.ndarray, np.ndarray]:
-    """Decision planes of a TSVQ tree's first ``level`` levels as ``x . W > c`` tests.
+def tree_planes(centroids, level: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Decision planes of a TSVQ tree's first ``level`` levels as ``(x - o) . W > t`` tests.
 
     Parameters
     ----------
@@ -41,31 +50,42 @@ def tree_planes(centroids, level: int) -> tuple[np.ndarray, np.ndarray]:
 
     Returns
     -------
-    W : ndarray, shape (d, 2**level - 1), float64
+    origin : ndarray, shape (d,), float32
+        The root centroid ``o``.
+    W : ndarray, shape (d, 2**level - 1), float32
         ``w_k = c[2i+1] - c[2i]`` per node in heap order.
-    c : ndarray, shape (2**level - 1,), float64
-        The threshold on ``x . w_k`` (the bisector of the two children).
+    t : ndarray, shape (2**level - 1,), float32
+        The threshold on ``(x - o) . w_k`` (the bisector of the two children).
     """
     if not 1 <= level < len(centroids):
         raise ValueError(f"'level' must be in [1, {len(centroids) - 1}] (got {level})")
-    # The encoder's own planes (kernels.tsvq._planes): relative to the root, in float64.
+    # The encoder's own planes (kernels.tsvq._planes): float64 relative to the root, then
+    # float32 as the encoder keeps them.
     origin = np.asarray(centroids[0][0], dtype=np.float64)
-    ws, cs = [], []
+    ws, ts = [], []
     for lvl in range(1, level + 1):
         ch = np.asarray(centroids[lvl], dtype=np.float64) - origin
         a, b = ch[0::2], ch[1::2]
         w = b - a
-        t = np.einsum("ij,ij->i", 0.5 * (a + b), w)
         ws.append(w)
-        cs.append(t + (w @ origin))
-    return np.vstack(ws).T.copy(), np.concatenate(cs)
+        ts.append(np.einsum("ij,ij->i", 0.5 * (a + b), w))
+    W = np.vstack(ws).T.astype(np.float32, order="C")
+    return origin.astype(np.float32), W, np.concatenate(ts).astype(np.float32)
 
 
-def greedy_codes(Z: np.ndarray, c: np.ndarray, level: int) -> np.ndarray:
-    """Greedy codes at ``level`` of frames with projections ``Z = X @ W`` (n, 2**level - 1):
-    ``encode_greedy`` of the uncentred vectors, int64 in ``[0, 2**level)``."""
+def project(X: np.ndarray, origin: np.ndarray, W: np.ndarray, dtype=np.float32) -> np.ndarray:
+    """``(X - origin) @ W``, shape (n, 2**level - 1): in float32, the encoder's precision, for
+    :func:`greedy_codes`; in float64 for :func:`centred_range_counts`, where a range's mean
+    is subtracted from it and float32 would lose the digits the encoder keeps (it centres
+    the vectors before the product)."""
+    return (np.asarray(X, dtype=dtype) - origin.astype(dtype)) @ W.astype(dtype)
+
+
+def greedy_codes(Z: np.ndarray, t: np.ndarray, level: int) -> np.ndarray:
+    """Greedy codes at ``level`` of frames with projections ``Z`` (n, 2**level - 1), see
+    :func:`project`: ``encode_greedy`` of the uncentred vectors, int64 in ``[0, 2**level)``."""
     n, nodes = Z.shape
-    flat = (Z - c).ravel()
+    flat = (Z - t).ravel()
     base = np.arange(n, dtype=np.int64) * nodes
     h = np.zeros(n, dtype=np.int64)
     for _ in range(level):
@@ -82,44 +102,59 @@ def range_counts(codes: np.ndarray, starts, ends, bins: int) -> np.ndarray:
     return running[np.asarray(ends)] - running[np.asarray(starts)]
 
 
+def centred_thresholds(origin: np.ndarray, W: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """The thresholds on ``z(x) - z(m)`` of a centred range (``t + o . W``), float64."""
+    return np.asarray(t, dtype=np.float64) + origin.astype(np.float64) @ W.astype(np.float64)
+
+
+def range_means(Z: np.ndarray, starts, ends) -> np.ndarray:
+    """Mean row of ``Z`` over each range, (m, n_columns), float64, from running sums."""
+    starts, ends = np.asarray(starts, dtype=np.int64), np.asarray(ends, dtype=np.int64)
+    running = np.zeros((len(Z) + 1, Z.shape[1]))
+    np.cumsum(Z, axis=0, dtype=np.float64, out=running[1:])
+    return (running[ends] - running[starts]) / (ends - starts)[:, None].astype(np.float64)
+
+
 def centred_range_counts(
-    Z: np.ndarray, c: np.ndarray, level: int, starts, ends, *, means=None, chunk: int = 1 << 20
-) -> np.ndarray:
-    """Codeword counts at ``level`` of every frame range, each centred on its own mean.
+    Zs, ts, level: int, starts, ends, *, means=None, chunk: int = 1 << 20
+) -> list[np.ndarray]:
+    """Codeword counts at ``level`` of every frame range, each centred on its own mean, for
+    several trees over the same frames (the (frame, range) pairs are built once for all).
 
     Parameters
     ----------
-    Z : ndarray, shape (n_frames, 2**level - 1)
-        ``X @ W`` of the clip's uncentred vectors (:func:`tree_planes`).
-    c : ndarray, shape (2**level - 1,)
+    Zs : sequence of ndarray, shape (n_frames, 2**level - 1) each
+        :func:`project` (float64) of the clip's uncentred vectors on each tree.
+    ts : sequence of ndarray, shape (2**level - 1,) each
+        The trees' :func:`centred_thresholds`.
     level : int
     starts, ends : ndarray of int, shape (m,)
         Range ``r`` is frames ``[starts[r], ends[r])``, ``0 <= starts < ends <= n_frames``.
-    means : ndarray, shape (m, 2**level - 1), optional
-        The ranges' mean ``Z`` rows, if the caller has them (e.g. from running sums it
-        keeps); computed here otherwise.
+    means : sequence of ndarray, shape (m, 2**level - 1) each, optional
+        :func:`range_means` of each ``Z``, if the caller has them (e.g. from running sums at
+        the only frames where ranges start and end); computed here otherwise.
     chunk : int
         Frame-range pairs walked at a time (bounds the memory: ~40 bytes a pair).
 
     Returns
     -------
-    counts : ndarray of int64, shape (m, 2**level)
-        Row ``r``: the greedy codes of ``X[a:b] - X[a:b].mean(0)`` counted per codeword.
+    counts : list of ndarray of int64, shape (m, 2**level)
+        Per tree, row ``r``: the greedy codes of ``X[a:b] - X[a:b].mean(0)`` per codeword.
     """
     starts, ends = np.asarray(starts, dtype=np.int64), np.asarray(ends, dtype=np.int64)
-    n, nodes = Z.shape
+    n = len(Zs[0]) if len(Zs) else 0
     bins = 2**level
     if np.any(starts < 0) or np.any(ends > n) or np.any(ends <= starts):
         raise ValueError(f"ranges must hold at least 1 frame and lie in [0, {n}]")
     if means is None:
-        running = np.zeros((n + 1, nodes))
-        np.cumsum(Z, axis=0, out=running[1:])
-        means = (running[ends] - running[starts]) / (ends - starts)[:, None].astype(np.float64)
-    # z(m) of every range is on the other side of the test: z(x) - c > z(m).
-    mean = np.asarray(means, dtype=np.float64)
-    A = (Z - c).ravel()
-    zm = mean.ravel()
-    out = np.zeros((len(starts), bins), dtype=np.int64)
+        means = [range_means(Z, starts, ends) for Z in Zs]
+    # A frame goes right when (x - m - o) . w > t, i.e. z(x) - t' > z(m): both sides float64.
+    sides = [
+        ((Z - t).ravel(), np.asarray(zm, dtype=np.float64).ravel())
+        for Z, t, zm in zip(Zs, ts, means, strict=True)
+    ]
+    nodes = 2**level - 1
+    out = [np.zeros((len(starts), bins), dtype=np.int64) for _ in Zs]
     length = ends - starts
     # Ranges in chunks of about ``chunk`` pairs; each chunk walks its pairs range-major
     # (the frames of one range are consecutive, so the gathers stay local).
@@ -130,14 +165,14 @@ def centred_range_counts(
         ln = length[rs]
         r = np.repeat(rs, ln)
         f = np.arange(len(r)) - np.repeat(np.cumsum(ln) - ln, ln) + np.repeat(starts[rs], ln)
-        fbase, rbase = f * nodes, r * nodes
-        g = np.zeros(len(r), dtype=np.int64)
-        for _ in range(level):
-            right = A[fbase + g] > zm[rbase + g]
-            g *= 2
-            g += 1
-            g += right
-        out += np.bincount(r * bins + g - (bins - 1), minlength=len(starts) * bins).reshape(
-            len(starts), bins
-        )
+        fbase, rbase, key = f * nodes, r * nodes, r * bins - (bins - 1)
+        g = np.empty(len(r), dtype=np.int64)
+        for (A, zm), counts in zip(sides, out, strict=True):
+            g[:] = 0
+            for _ in range(level):
+                right = A[fbase + g] > zm[rbase + g]
+                g *= 2
+                g += 1
+                g += right
+            counts += np.bincount(key + g, minlength=len(starts) * bins).reshape(-1, bins)
     return out

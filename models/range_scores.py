@@ -13,17 +13,25 @@ up to floating-point rounding of decisions within ~1e-6 of a plane.
 from __future__ import annotations
 
 import dataclasses
+import functools
+import weakref
 
 import numpy as np
 
 from mocapdb.kernels.features import Representation
-from mocapdb.kernels.range_codes import centred_range_counts, greedy_codes, tree_planes
+from mocapdb.kernels.range_codes import (
+    centred_range_counts,
+    centred_thresholds,
+    greedy_codes,
+    project,
+    tree_planes,
+)
 from mocapdb.models.clips import BODY_PARTS
-from mocapdb.models.svm import class_margins
 
 __all__ = ["RangeScorer", "uncentred_name"]
 
 
+@functools.lru_cache(maxsize=64)
 def uncentred_name(rep: str) -> str:
     """The representation ``rep`` without ``center`` (what a centred range is sliced from)."""
     return str(dataclasses.replace(Representation.parse(rep), center=False))
@@ -59,22 +67,27 @@ class RangeScorer:
         segment = np.repeat(np.arange(len(gaps)), gaps)  # frame -> interval between points
         a, b = self.points[0], self.points[-1]
         bins = 2**self._top
-        # Per encoder: ("centred", [(Z, c, Z summed up to each point)] per part), or
+        # Per encoder: ("centred", [(Z, t, Z summed up to each point)] per part), or
         # ("uncentred", running pyramid counts at the points in the histogram's column order).
         self._encoders = []
         for _, enc in est.encoders_:
             X = uncentred[uncentred_name(enc.representation)]
-            centred = Representation.parse(enc.representation).center
+            centred = _is_centred(enc.representation)
             per_part = []
             for part in BODY_PARTS:
-                W, c = tree_planes(enc.trees_[part].centroids, self._top)
-                Z = np.asarray(X[:, enc.columns_[part]], dtype=np.float64) @ W
+                origin, W, t = _planes(enc.trees_[part], self._top)
+                Z = project(
+                    X[:, enc.columns_[part]], origin, W, np.float64 if centred else np.float32
+                )
                 if centred:
                     run = np.zeros((len(self.points), W.shape[1]))
-                    run[1:] = np.add.reduceat(Z[a:b], self.points[:-1] - a, axis=0)
-                    per_part.append((Z, c, np.cumsum(run, axis=0, out=run)))
+                    run[1:] = np.add.reduceat(
+                        Z[a:b], self.points[:-1] - a, axis=0, dtype=np.float64
+                    )
+                    t = centred_thresholds(origin, W, t)
+                    per_part.append((Z, t, np.cumsum(run, axis=0, out=run)))
                 else:
-                    codes = greedy_codes(Z[a:b], c, self._top)
+                    codes = greedy_codes(Z[a:b], t, self._top)
                     run = np.zeros((len(self.points), bins))
                     run[1:] = np.bincount(
                         segment * bins + codes, minlength=len(gaps) * bins
@@ -85,12 +98,20 @@ class RangeScorer:
             else:
                 pyramid = [_coarsen(per_part, L) for L in self.levels]
                 self._encoders.append(("uncentred", np.hstack([b for p in pyramid for b in p])))
-        self._sv = None
+        self._widths = [
+            (
+                data.shape[1]
+                if kind == "uncentred"
+                else len(BODY_PARTS) * sum(2**L for L in self.levels)
+            )
+            for kind, data in self._encoders
+        ]
 
-    def histograms(self, starts, ends) -> np.ndarray:
+    def histograms(self, starts, ends, *, dtype=np.float64, roots=False) -> np.ndarray:
         """The model's histograms of the frame ranges ``[starts[r], ends[r])`` (ends and starts
         among ``points``), shape (m, n_features), in the column order of
-        :meth:`ImprovedClassifier.transform`."""
+        :meth:`ImprovedClassifier.transform`; ``roots`` gives their square roots (what the
+        Hellinger kernel reads), in ``dtype``."""
         starts, ends = np.asarray(starts, dtype=np.int64), np.asarray(ends, dtype=np.int64)
         si, ei = np.searchsorted(self.points, starts), np.searchsorted(self.points, ends)
         last = len(self.points) - 1
@@ -99,40 +120,52 @@ class RangeScorer:
         ):
             raise ValueError("every range must start and end at one of the scorer's 'points'")
         inv_length = 1.0 / (ends - starts).astype(np.float64)[:, None]
-        blocks = []
-        for kind, data in self._encoders:
+        # Filled block by block: one pass, in the precision the kernel's product wants.
+        out = np.empty((len(starts), sum(self._widths)), dtype=dtype)
+        col = 0
+        for (kind, data), width in zip(self._encoders, self._widths, strict=True):
             if kind == "uncentred":
-                blocks.append((data[ei] - data[si]) * inv_length)
+                out[:, col : col + width] = (data[ei] - data[si]) * inv_length
+                col += width
                 continue
-            counts = []
-            for Z, c, run in data:
-                means = (run[ei] - run[si]) * inv_length
-                counts.append(
-                    centred_range_counts(Z, c, self._top, starts, ends, means=means) * inv_length
-                )
+            counts = centred_range_counts(
+                [Z for Z, _, _ in data],
+                [t for _, t, _ in data],
+                self._top,
+                starts,
+                ends,
+                means=[(run[ei] - run[si]) * inv_length for _, _, run in data],
+            )
+            counts = [x * inv_length for x in counts]
             # ImprovedClassifier._hist's order: level after level, part after part, per set.
-            blocks += [b for L in self.levels for b in _coarsen(counts, L)]
-        return np.hstack(blocks)
+            for L in self.levels:
+                for block in _coarsen(counts, L):
+                    out[:, col : col + block.shape[1]] = block
+                    col += block.shape[1]
+        return np.sqrt(out, out=out) if roots else out
 
     def margins(self, starts, ends, *, dtype=np.float64) -> np.ndarray:
         """Every class's weakest pairwise win on each range, (m, n_classes) (see
         :meth:`ImprovedClassifier.class_margins`). ``dtype=np.float32`` computes the
         Hellinger kernel's matrix product in single precision (twice as fast)."""
-        H = self.histograms(starts, ends)
         svm = self.est.svm_
-        if svm.kernel != "hellinger" or getattr(svm, "ovr_", None):
-            return self._keep(svm.class_margins(H))
-        if self._sv is None:
-            cols = np.unique(svm.svc_.support_)
-            S = svm.H_fit_[cols]
-            self._sv = (cols, np.sqrt(S), S.sum(axis=1))
-        cols, root_sv, norm_sv = self._sv
-        # ||sqrt(h) - sqrt(s)||^2 = sum(h) + sum(s) - 2 sqrt(h) . sqrt(s): one product.
-        dot = np.sqrt(H).astype(dtype) @ root_sv.T.astype(dtype)
-        D = np.maximum(H.sum(axis=1)[:, None] + norm_sv[None, :] - 2.0 * dot, 0.0)
-        K = np.zeros((len(H), len(svm.H_fit_)))
-        K[:, cols] = np.exp(-svm.gamma_ * D)
-        return self._keep(class_margins(svm.svc_, K)[1])
+        svc = svm.svc_
+        if svm.kernel != "hellinger" or getattr(svm, "ovr_", None) or len(svc.classes_) < 3:
+            return self._keep(svm.class_margins(self.histograms(starts, ends)))
+        root_sv, norm_sv, coef = _ovo_coefficients(svc, svm.H_fit_, dtype)
+        R = self.histograms(starts, ends, dtype=dtype, roots=True)
+        # ||sqrt(h) - sqrt(s)||^2 = sum(h) + sum(s) - 2 sqrt(h) . sqrt(s): one product. Every
+        # part-level block of a histogram sums to 1, so sum(h) is the number of blocks.
+        blocks = len(self._encoders) * len(BODY_PARTS) * len(self.levels)
+        dot = R @ root_sv
+        K = np.exp(-svm.gamma_ * np.maximum((blocks + norm_sv) - 2.0 * dot, 0.0))
+        # libsvm's one-against-one decision values, as SVC.decision_function gives them.
+        dec = K @ coef + svc.intercept_
+        k = len(svc.classes_)
+        i, j = np.triu_indices(k, 1)  # libsvm's pair order
+        M = np.full((len(R), k, k), np.inf)
+        M[:, i, j], M[:, j, i] = dec, -dec
+        return self._keep(M.min(axis=2))
 
     def _keep(self, M: np.ndarray) -> np.ndarray:
         return M if self.columns is None else M[:, self.columns]
@@ -147,3 +180,53 @@ def _coarsen(per_part, level: int) -> list[np.ndarray]:
             x = x[:, 0::2] + x[:, 1::2]
         out.append(x)
     return out
+
+
+def _ovo_coefficients(svc, H_fit: np.ndarray, dtype):
+    """:func:`_ovo_coefficients_of` once per fitted SVC and dtype (a worker scores many
+    clips with one model)."""
+    key = np.dtype(dtype).str
+    cached = _DERIVED.setdefault(svc, {})
+    if key not in cached:
+        cached[key] = _ovo_coefficients_of(svc, H_fit, dtype)
+    return cached[key]
+
+
+def _ovo_coefficients_of(svc, H_fit: np.ndarray, dtype):
+    """The support vectors' square roots (d, n_sv) in ``dtype``, their sums (n_sv,), and the
+    dual coefficients as one (n_sv, n_pairs) matrix: pair ``(i, j)`` weighs class ``i``'s
+    support vectors by ``dual_coef_[j - 1]`` and class ``j``'s by ``dual_coef_[i]`` (libsvm's
+    layout), so that all decision values are one product."""
+    S = H_fit[svc.support_]
+    k = len(svc.classes_)
+    edges = np.r_[0, np.cumsum(svc.n_support_)]
+    coef = np.zeros((len(S), k * (k - 1) // 2))
+    p = 0
+    for i in range(k):
+        for j in range(i + 1, k):
+            si, sj = slice(edges[i], edges[i + 1]), slice(edges[j], edges[j + 1])
+            coef[si, p] = svc.dual_coef_[j - 1, si]
+            coef[sj, p] = svc.dual_coef_[i, sj]
+            p += 1
+    return np.sqrt(S).T.astype(dtype), S.sum(axis=1), coef
+
+
+# What scorers derive from a fitted model, kept while the model lives: SVCs by weak key;
+# trees (unhashable dataclasses) by id, each entry holding its tree so the id stays its own.
+_DERIVED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_TREE_PLANES: dict[tuple[int, int], tuple] = {}
+
+
+def _planes(tree, level: int):
+    key = (id(tree), level)
+    hit = _TREE_PLANES.get(key)
+    if hit is None or hit[0] is not tree:
+        if len(_TREE_PLANES) > 4096:  # many models loaded in turn: start again
+            _TREE_PLANES.clear()
+        hit = _TREE_PLANES[key] = (tree, tree_planes(tree.centroids, level))
+    return hit[1]
+
+
+@functools.lru_cache(maxsize=64)
+def _is_centred(rep: str) -> bool:
+    return Representation.parse(rep).center

@@ -128,7 +128,7 @@ def segment_frames(est, method: str, ranger, frames, layout, fps: float) -> list
     keep = (j == i + 1) | ((j - i <= JOIN_MAX) & (length <= JOIN_MAX_S * fps))
     i, j = i[keep], j[keep]
     a, b = cuts[i], cuts[j]
-    margin = ranger_scores.margins(a, b)
+    margin = ranger_scores.margins(a, b, dtype=np.float32)  # as in stage 1
     score = np.tanh(margin)
     model_scores = RangeScorer(est, uncentred, grid) if use_model else None
     if use_model:

@@ -13,6 +13,7 @@ import mocapdb
 from mocapdb.models import segmentation as seg
 from mocapdb.models.clips import BODY_PARTS, ClipSet
 from mocapdb.models.improved import ImprovedClassifier
+from mocapdb.models.range_scores import RangeScorer
 from mocapdb.models.ranges import MIXED, RangeClassifier
 from mocapdb.models.registry import METHODS
 from mocapdb.pipeline.dataset import load_dataset
@@ -169,3 +170,44 @@ def test_two_stage_segmenter_finds_the_clips_of_a_real_sequence(hdm05):
     cuts = np.array([s.first_frame - 1 for s in segs[1:]])
     for b in bounds:  # each true boundary has a predicted cut within half a second
         assert np.abs(cuts - b).min() <= 60
+
+
+def test_range_scorer_equals_the_model_on_each_centred_range():
+    """RangeScorer (one projection of the clip, running sums) against the model's own
+    histograms and margins of every range's sliced, re-centred features."""
+    rng = np.random.default_rng(3)
+    pose, vel = "rotmat+heading+center", "rotmat+heading+vel4"
+    parts = np.array([BODY_PARTS[k % len(BODY_PARTS)] for k in range(10)])
+    y = np.array(["a", "b", "c"] * 8)
+    raw = [np.cumsum(rng.normal(size=(int(rng.integers(30, 60)), 10)), 0) * 0.2 for _ in y]
+    raw = [(r + (ord(c) - 97)).astype(np.float32) for r, c in zip(raw, y, strict=True)]
+    diff = [np.diff(r, axis=0, prepend=r[:1]) for r in raw]
+    X = ClipSet(
+        {pose: [r - r.mean(axis=0) for r in raw], vel: diff},
+        {pose: parts, vel: parts},
+        np.arange(len(y)),
+    )
+    est = ImprovedClassifier(
+        depth=5, level_sets=((2, 3),), n_codebooks=2, subsample=1, random_state=0
+    ).fit(X, y)
+    long = np.concatenate([raw[0], raw[1], raw[2]])
+    uncentred = {"rotmat+heading": long, vel: np.diff(long, axis=0, prepend=long[:1])}
+    points = np.r_[np.arange(0, len(long), 7), len(long)]
+    i, j = np.triu_indices(len(points), 1)
+    keep = j - i <= 6
+    starts, ends = points[i[keep]], points[j[keep]]
+    scorer = RangeScorer(est, uncentred, points)
+    sliced = ClipSet(
+        {
+            pose: [long[a:b] - long[a:b].mean(axis=0) for a, b in zip(starts, ends, strict=True)],
+            vel: [uncentred[vel][a:b] for a, b in zip(starts, ends, strict=True)],
+        },
+        X.parts,
+        np.arange(len(starts)),
+    )
+    np.testing.assert_allclose(scorer.histograms(starts, ends), est._histograms(sliced), atol=1e-12)
+    want = est.class_margins(sliced)
+    np.testing.assert_allclose(scorer.margins(starts, ends), want, atol=1e-9)
+    np.testing.assert_allclose(scorer.margins(starts, ends, dtype=np.float32), want, atol=1e-4)
+    with pytest.raises(ValueError, match="'points'"):
+        scorer.histograms([1], [7])
