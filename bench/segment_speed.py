@@ -129,6 +129,9 @@ def main():
     ap.add_argument(
         "--base", help="The commit to compare with (default: where this branch left main)."
     )
+    ap.add_argument(
+        "--new", help="A commit to time as the new segmenter (default: this working tree)."
+    )
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--db", help="A database built by an earlier run (kept); default: a new one.")
     ap.add_argument("--clips", type=int, default=0, help="Only the first N clips (0: all).")
@@ -168,7 +171,16 @@ def main():
     commit = subprocess.run(
         ["git", "-C", str(base), "rev-parse", "HEAD"], capture_output=True, text=True
     ).stdout.strip()
+    trees = [base]
     impls = {"base": _package_of(base, tmp / "base-pkg"), "new": None}
+    if args.new:
+        trees.append(tmp / "new")
+        subprocess.run(
+            ["git", "-C", str(ROOT), "worktree", "add", "--detach", str(trees[1]), args.new],
+            check=True,
+            capture_output=True,
+        )
+        impls["new"] = _package_of(trees[1], tmp / "new-pkg")
     runs = {name: [] for name in impls}
     try:
         for rep in range(args.reps):
@@ -183,7 +195,8 @@ def main():
                 secs = sum(v[0] for v in runs[name][-1].values())
                 print(f"rep {rep} {name}: {secs:.1f} s", file=sys.stderr, flush=True)
     finally:
-        subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(base)])
+        for tree in trees:
+            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)])
 
     cpu = {
         n: float(np.median([sum(v[2] for v in r.values()) for r in rs])) for n, rs in runs.items()

@@ -88,7 +88,8 @@ class RangeScorer:
                     per_part.append((Z, t, np.cumsum(run, axis=0, out=run)))
                 else:
                     codes = greedy_codes(Z[a:b], t, self._top)
-                    run = np.zeros((len(self.points), bins))
+                    # float32 holds these integer counts exactly (n_frames < 2**24).
+                    run = np.zeros((len(self.points), bins), dtype=np.float32)
                     run[1:] = np.bincount(
                         segment * bins + codes, minlength=len(gaps) * bins
                     ).reshape(-1, bins)
@@ -125,7 +126,8 @@ class RangeScorer:
         col = 0
         for (kind, data), width in zip(self._encoders, self._widths, strict=True):
             if kind == "uncentred":
-                out[:, col : col + width] = (data[ei] - data[si]) * inv_length
+                counts = data[ei] - data[si]  # exact
+                np.multiply(counts, inv_length.astype(dtype), out=out[:, col : col + width])
                 col += width
                 continue
             counts = centred_range_counts(

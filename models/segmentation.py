@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mocapdb.kernels.feature_pairs import pose_and_velocity, velocity_twin
 from mocapdb.kernels.features import features
 from mocapdb.models.decision import UNKNOWN
 from mocapdb.models.range_scores import RangeScorer, uncentred_name
@@ -119,7 +120,7 @@ def segment_frames(est, method: str, ranger, frames, layout, fps: float) -> list
     # Each uncentred representation once: the range classifier's are those the model's
     # centred ones are centred from, so one features() call serves both.
     names = {uncentred_name(r) for r in [*representations_of(ranger), *model_reps]}
-    uncentred = {r: features(frames, layout, r)[0] for r in names}
+    uncentred = _features(frames, layout, names)
     grid = grid_points(n, fps)  # every range below starts and ends on it
     ranger_scores = ranger.range_scorer(uncentred, grid)
     cuts = cut_points(ranger_scores, n, fps)
@@ -154,6 +155,20 @@ def segment_frames(est, method: str, ranger, frames, layout, fps: float) -> list
         else:
             out.append(Segment(int(a[q]) + 1, int(b[q]), name, conf))
     return _decide(est, out, model_scores) if use_model else _decide(None, out)
+
+
+def _features(frames, layout, names) -> dict[str, np.ndarray]:
+    """The clip's features per representation name; a pose representation and its velocity
+    twin (``rotmat+heading``, ``rotmat+heading+vel4``) share one pass over the frames."""
+    out, todo = {}, sorted(names)
+    for pose in todo:
+        twin = next((v for v in todo if v not in out and velocity_twin(pose, v)), None)
+        if twin is not None and pose not in out:
+            (out[pose], _), (out[twin], _) = pose_and_velocity(frames, layout, pose, twin)
+    for r in todo:
+        if r not in out:
+            out[r] = features(frames, layout, r)[0]
+    return out
 
 
 def _decide(est, segments, scores=None) -> list[Segment]:
