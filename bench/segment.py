@@ -77,7 +77,7 @@ def windowed(est, frames, layout, reps, window_s=1.0, hop_s=0.25, min_s=0.5):
 
 def ranges_only(ranger, frames, layout):
     """The partition search with the range classifier's scores alone."""
-    return _labels(seg.segment_frames(None, "none", ranger, frames, layout, FPS), len(frames))
+    return _labels(seg.segment_frames(None, "ranges", ranger, frames, layout, FPS), len(frames))
 
 
 def _labels(segments, n):

@@ -116,25 +116,27 @@ def range_means(Z: np.ndarray, starts, ends) -> np.ndarray:
 
 
 def centred_range_counts(
-    Zs, ts, level: int, starts, ends, *, means=None, chunk: int = 1 << 20
+    frame_sides, range_sides, level: int, starts, ends, *, chunk: int = 1 << 14
 ) -> list[np.ndarray]:
     """Codeword counts at ``level`` of every frame range, each centred on its own mean, for
     several trees over the same frames (the (frame, range) pairs are built once for all).
 
+    A frame ``x`` of range ``r`` goes right at node ``k`` when ``(x - m_r - o) . w_k > t_k``,
+    i.e. when ``z_k(x) - t'_k > z_k(m_r)``: the two sides of that test are the inputs.
+
     Parameters
     ----------
-    Zs : sequence of ndarray, shape (n_frames, 2**level - 1) each
-        :func:`project` (float64) of the clip's uncentred vectors on each tree.
-    ts : sequence of ndarray, shape (2**level - 1,) each
-        The trees' :func:`centred_thresholds`.
+    frame_sides : sequence of ndarray, shape (n_frames, 2**level - 1) each, float64
+        Per tree, ``Z - centred_thresholds(...)`` with ``Z`` the :func:`project` (float64)
+        of the clip's uncentred vectors.
+    range_sides : sequence of ndarray, shape (m, 2**level - 1) each, float64
+        Per tree, :func:`range_means` of ``Z`` (or the same from the caller's running sums).
     level : int
     starts, ends : ndarray of int, shape (m,)
         Range ``r`` is frames ``[starts[r], ends[r])``, ``0 <= starts < ends <= n_frames``.
-    means : sequence of ndarray, shape (m, 2**level - 1) each, optional
-        :func:`range_means` of each ``Z``, if the caller has them (e.g. from running sums at
-        the only frames where ranges start and end); computed here otherwise.
     chunk : int
-        Frame-range pairs walked at a time (bounds the memory: ~40 bytes a pair).
+        Frame-range pairs walked at a time: small enough that a chunk's arrays stay in the
+        cache (16,384 walked 2.4x faster than 1M on a 1,932-frame clip's 60,696 pairs).
 
     Returns
     -------
@@ -142,22 +144,19 @@ def centred_range_counts(
         Per tree, row ``r``: the greedy codes of ``X[a:b] - X[a:b].mean(0)`` per codeword.
     """
     starts, ends = np.asarray(starts, dtype=np.int64), np.asarray(ends, dtype=np.int64)
-    n = len(Zs[0]) if len(Zs) else 0
+    n = len(frame_sides[0]) if len(frame_sides) else 0
     bins = 2**level
     if np.any(starts < 0) or np.any(ends > n) or np.any(ends <= starts):
         raise ValueError(f"ranges must hold at least 1 frame and lie in [0, {n}]")
-    if means is None:
-        means = [range_means(Z, starts, ends) for Z in Zs]
-    # A frame goes right when (x - m - o) . w > t, i.e. z(x) - t' > z(m): both sides float64.
     sides = [
-        ((Z - t).ravel(), np.asarray(zm, dtype=np.float64).ravel())
-        for Z, t, zm in zip(Zs, ts, means, strict=True)
+        (np.ravel(A), np.ravel(np.asarray(zm, dtype=np.float64)))
+        for A, zm in zip(frame_sides, range_sides, strict=True)
     ]
     nodes = 2**level - 1
-    out = [np.zeros((len(starts), bins), dtype=np.int64) for _ in Zs]
+    out = [np.zeros((len(starts), bins), dtype=np.int64) for _ in sides]
     length = ends - starts
-    # Ranges in chunks of about ``chunk`` pairs; each chunk walks its pairs range-major
-    # (the frames of one range are consecutive, so the gathers stay local).
+    # Ranges in chunks of about ``chunk`` pairs (a longer range is a chunk of its own); each
+    # chunk walks its pairs range-major (a range's frames are consecutive: local gathers).
     bounds = np.searchsorted(np.cumsum(length), np.arange(chunk, length.sum(), chunk))
     for rs in np.split(np.arange(len(starts)), np.unique(bounds)):
         if not len(rs):
@@ -165,7 +164,8 @@ def centred_range_counts(
         ln = length[rs]
         r = np.repeat(rs, ln)
         f = np.arange(len(r)) - np.repeat(np.cumsum(ln) - ln, ln) + np.repeat(starts[rs], ln)
-        fbase, rbase, key = f * nodes, r * nodes, r * bins - (bins - 1)
+        fbase, rbase = f * nodes, r * nodes
+        key = (r - rs[0]) * bins - (bins - 1)  # the chunk's ranges are consecutive
         g = np.empty(len(r), dtype=np.int64)
         for (A, zm), counts in zip(sides, out, strict=True):
             g[:] = 0
@@ -174,5 +174,7 @@ def centred_range_counts(
                 g *= 2
                 g += 1
                 g += right
-            counts += np.bincount(key + g, minlength=len(starts) * bins).reshape(-1, bins)
+            counts[rs[0] : rs[-1] + 1] += np.bincount(key + g, minlength=len(rs) * bins).reshape(
+                -1, bins
+            )
     return out

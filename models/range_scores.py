@@ -67,7 +67,7 @@ class RangeScorer:
         segment = np.repeat(np.arange(len(gaps)), gaps)  # frame -> interval between points
         a, b = self.points[0], self.points[-1]
         bins = 2**self._top
-        # Per encoder: ("centred", [(Z, t, Z summed up to each point)] per part), or
+        # Per encoder: ("centred", [(Z - t', Z summed up to each point)] per part), or
         # ("uncentred", running pyramid counts at the points in the histogram's column order).
         self._encoders = []
         for _, enc in est.encoders_:
@@ -84,8 +84,10 @@ class RangeScorer:
                     run[1:] = np.add.reduceat(
                         Z[a:b], self.points[:-1] - a, axis=0, dtype=np.float64
                     )
-                    t = centred_thresholds(origin, W, t)
-                    per_part.append((Z, t, np.cumsum(run, axis=0, out=run)))
+                    # The frames' side of each test, and Z summed up to each point (the
+                    # ranges' side is a mean of Z).
+                    Z -= centred_thresholds(origin, W, t)
+                    per_part.append((Z, np.cumsum(run, axis=0, out=run)))
                 else:
                     codes = greedy_codes(Z[a:b], t, self._top)
                     # float32 holds these integer counts exactly (n_frames < 2**24).
@@ -131,12 +133,11 @@ class RangeScorer:
                 col += width
                 continue
             counts = centred_range_counts(
-                [Z for Z, _, _ in data],
-                [t for _, t, _ in data],
+                [A for A, _ in data],
+                [(run[ei] - run[si]) * inv_length for _, run in data],
                 self._top,
                 starts,
                 ends,
-                means=[(run[ei] - run[si]) * inv_length for _, _, run in data],
             )
             counts = [x * inv_length for x in counts]
             # ImprovedClassifier._hist's order: level after level, part after part, per set.

@@ -20,6 +20,13 @@ Why two models: the model alone cannot tell a range that spans a boundary from o
 does not, and the range classifier alone labels less well (both measured, with windowed
 labelling, in ``bench/segment.py``). A model whose method has no margins (the paper's
 methods) leaves stage 2 to the range classifier.
+
+Cost: both models score their thousands of candidates through a
+:class:`~mocapdb.models.range_scores.RangeScorer`, which projects each frame once on every
+codebook plane and gets each range's histogram from running sums (each centred range's
+codes by a walk on those projections, :mod:`mocapdb.kernels.range_codes`), instead of
+encoding every candidate's frames again (``bench/segment_speed.py`` times both). The range
+classifier's Hellinger products run in float32: they only rank candidate cuts.
 """
 
 from __future__ import annotations
@@ -118,7 +125,7 @@ def segment_frames(est, method: str, ranger, frames, layout, fps: float) -> list
     use_model = kind.has_margins and list(est.classes_) == list(ranger.classes_)
     model_reps = kind.representations(est) if use_model else []
     # Each uncentred representation once: the range classifier's are those the model's
-    # centred ones are centred from, so one features() call serves both.
+    # centred ones are centred from, so one pass over the frames serves both.
     names = {uncentred_name(r) for r in [*representations_of(ranger), *model_reps]}
     uncentred = _features(frames, layout, names)
     grid = grid_points(n, fps)  # every range below starts and ends on it

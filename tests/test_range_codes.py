@@ -55,8 +55,8 @@ def test_centred_range_counts_equal_encoding_each_centred_range(seed, chunk):
     origin, W, t = rc.tree_planes(tree.centroids, level)
     Z = rc.project(X, origin, W, np.float64)
     a, b = ranges(rng, len(X))
-    t = rc.centred_thresholds(origin, W, t)
-    (got,) = rc.centred_range_counts([Z], [t], level, a, b, chunk=chunk)
+    A, means = Z - rc.centred_thresholds(origin, W, t), rc.range_means(Z, a, b)
+    (got,) = rc.centred_range_counts([A], [means], level, a, b, chunk=chunk)
     want = np.array(
         [
             np.bincount(encode_greedy(tree, X[s:e] - X[s:e].mean(axis=0), level), minlength=32)
@@ -67,9 +67,8 @@ def test_centred_range_counts_equal_encoding_each_centred_range(seed, chunk):
     # encoder, which centres before its product): one code in ~100,000 here.
     np.testing.assert_array_equal(got.sum(axis=1), b - a)
     assert np.abs(got - want).sum() / 2 <= 1e-4 * (b - a).sum()
-    # The caller's own means, and several trees at once, give the same counts.
-    means = rc.range_means(Z, a, b)
-    for counts in rc.centred_range_counts([Z, Z], [t, t], level, a, b, means=[means, means]):
+    # Several trees at once give each tree's counts.
+    for counts in rc.centred_range_counts([A, A], [means, means], level, a, b, chunk=chunk):
         np.testing.assert_array_equal(counts, got)
 
 
@@ -81,7 +80,8 @@ def test_centring_changes_the_codes():
     a, b = ranges(rng, len(X))
     plain = rc.range_counts(rc.greedy_codes(rc.project(X, origin, W), t, 5), a, b, 32)
     Z = rc.project(X, origin, W, np.float64)
-    (centred,) = rc.centred_range_counts([Z], [rc.centred_thresholds(origin, W, t)], 5, a, b)
+    A, means = Z - rc.centred_thresholds(origin, W, t), rc.range_means(Z, a, b)
+    (centred,) = rc.centred_range_counts([A], [means], 5, a, b)
     assert (centred != plain).any(axis=1).mean() > 0.5
 
 
@@ -90,9 +90,8 @@ def test_centring_changes_the_codes():
     [([3], [3], "at least 1 frame"), ([-1], [4], "lie in"), ([0], [11], "lie in")],
 )
 def test_bad_ranges_are_refused(a, b, match):
-    Z, t = np.zeros((10, 3), dtype=np.float32), np.zeros(3, dtype=np.float32)
     with pytest.raises(ValueError, match=match):
-        rc.centred_range_counts([Z], [t], 2, a, b)
+        rc.centred_range_counts([np.zeros((10, 3))], [np.zeros((len(a), 3))], 2, a, b)
 
 
 def test_tree_planes_refuses_a_level_beyond_the_tree():
