@@ -19,6 +19,7 @@ import argparse
 import json
 import os
 import pickle
+import resource
 import subprocess
 import sys
 import tempfile
@@ -48,6 +49,8 @@ def _worker(args) -> None:
         segs = segment_task(t)
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         out[t.clip_id] = (wall, [tuple(vars(s).values()) for s in segs], cpu)
+    # Peak resident memory of the worker (KiB on Linux), the models and every clip included.
+    out["_peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     Path(args.out).write_bytes(pickle.dumps(out))
 
 
@@ -182,6 +185,7 @@ def main():
         )
         impls["new"] = _package_of(trees[1], tmp / "new-pkg")
     runs = {name: [] for name in impls}
+    rss = {name: [] for name in impls}
     try:
         for rep in range(args.reps):
             for name, path in impls.items():
@@ -192,6 +196,7 @@ def main():
                 cmd = [sys.executable, __file__, "--worker", "--tasks", str(tmp / "tasks.pkl")]
                 subprocess.run([*cmd, "--out", str(out)], env=env, check=True)
                 runs[name].append(pickle.loads(out.read_bytes()))
+                rss[name].append(runs[name][-1].pop("_peak_rss_mib"))
                 secs = sum(v[0] for v in runs[name][-1].values())
                 print(f"rep {rep} {name}: {secs:.1f} s", file=sys.stderr, flush=True)
     finally:
@@ -239,6 +244,7 @@ def main():
         "cpu_frames_per_s": {n: total / s for n, s in cpu.items()},
         "cpu_speedup": cpu["base"] / cpu["new"],
         "all_seconds": {n: [sum(v[0] for v in r.values()) for r in rs] for n, rs in runs.items()},
+        "peak_rss_mib": {n: max(v) for n, v in rss.items()},
         "same_label_frames": sum(same_label) / total,
         "same_best_label_frames": sum(same_best) / total,
         "per_clip": clips,
@@ -258,6 +264,7 @@ def main():
             f"{seconds['base'] / seconds[n]:8.2f}x {cpu[n]:7.1f} {total / cpu[n]:9,.0f} "
             f"{cpu['base'] / cpu[n]:8.2f}x"
         )
+    print("peak RSS of a worker: " + ", ".join(f"{n} {max(v):.0f} MiB" for n, v in rss.items()))
     print(
         f"frames with the same label as base: {report['same_label_frames']:.2%} "
         f"(same best class: {report['same_best_label_frames']:.2%}); worst clip "

@@ -118,11 +118,12 @@ def cut_points(ranger_scores, n: int, fps: float, *, dtype=np.float32) -> np.nda
 
 
 def segment_frames(est, method: str, ranger, frames, layout, fps: float) -> list[Segment]:
-    """Labelled segments of one clip's raw frames (see the module's docstring)."""
+    """Labelled segments of one clip's raw frames (see the module's docstring); ``est``
+    None segments with the range classifier alone."""
     representations_of = METHODS["ranges"].representations
     kind = METHODS[method]
     n = len(frames)
-    use_model = kind.has_margins and list(est.classes_) == list(ranger.classes_)
+    use_model = est is not None and kind.has_margins and list(est.classes_) == list(ranger.classes_)
     model_reps = kind.representations(est) if use_model else []
     # Each uncentred representation once: the range classifier's are those the model's
     # centred ones are centred from, so one pass over the frames serves both.
