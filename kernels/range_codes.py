@@ -103,7 +103,8 @@ def range_counts(codes: np.ndarray, starts, ends, bins: int) -> np.ndarray:
 
 
 def centred_thresholds(origin: np.ndarray, W: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """The thresholds on ``z(x) - z(m)`` of a centred range (``t + o . W``), float64."""
+    """The thresholds on ``z(x) - z(m)`` of a centred range (``t + o . W``), float64; ``o``
+    cancels in the difference, so ``z`` may be ``X @ W`` as well as ``(X - o) @ W``."""
     return np.asarray(t, dtype=np.float64) + origin.astype(np.float64) @ W.astype(np.float64)
 
 

@@ -70,16 +70,15 @@ class RangeScorer:
         # Per encoder: ("centred", [(Z - t', Z summed up to each point)] per part), or
         # ("uncentred", running pyramid counts at the points in the histogram's column order).
         self._encoders = []
-        for _, enc in est.encoders_:
+        centred_z = self._centred_projections(uncentred)
+        for k, (_, enc) in enumerate(est.encoders_):
             X = uncentred[uncentred_name(enc.representation)]
             centred = _is_centred(enc.representation)
             per_part = []
             for part in BODY_PARTS:
                 origin, W, t = _planes(enc.trees_[part], self._top)
-                Z = project(
-                    X[:, enc.columns_[part]], origin, W, np.float64 if centred else np.float32
-                )
                 if centred:
+                    Z = centred_z[k, part]
                     run = np.zeros((len(self.points), W.shape[1]))
                     run[1:] = np.add.reduceat(
                         Z[a:b], self.points[:-1] - a, axis=0, dtype=np.float64
@@ -89,6 +88,7 @@ class RangeScorer:
                     Z -= centred_thresholds(origin, W, t)
                     per_part.append((Z, np.cumsum(run, axis=0, out=run)))
                 else:
+                    Z = project(X[:, enc.columns_[part]], origin, W)
                     codes = greedy_codes(Z[a:b], t, self._top)
                     # float32 holds these integer counts exactly (n_frames < 2**24).
                     run = np.zeros((len(self.points), bins), dtype=np.float32)
@@ -109,6 +109,27 @@ class RangeScorer:
             )
             for kind, data in self._encoders
         ]
+
+    def _centred_projections(self, uncentred) -> dict:
+        """``X @ W`` (float64) per centred encoder and part. The root centroid cancels in
+        ``z(x) - z(m)``, so the trees of all sets on one representation and part share one
+        product."""
+        groups = {}
+        for k, (_, enc) in enumerate(self.est.encoders_):
+            if _is_centred(enc.representation):
+                for part in BODY_PARTS:
+                    cols = np.asarray(enc.columns_[part])
+                    key = (uncentred_name(enc.representation), part, cols.tobytes())
+                    groups.setdefault(key, (cols, []))[1].append(k)
+        out = {}
+        for (name, part, _), (cols, members) in groups.items():
+            planes = [_planes(self.est.encoders_[k][1].trees_[part], self._top)[1] for k in members]
+            Z = np.asarray(uncentred[name][:, cols], dtype=np.float64) @ np.hstack(planes).astype(
+                np.float64
+            )
+            for k, block in zip(members, np.split(Z, len(members), axis=1), strict=True):
+                out[k, part] = np.ascontiguousarray(block)
+        return out
 
     def histograms(self, starts, ends, *, dtype=np.float64, roots=False) -> np.ndarray:
         """The model's histograms of the frame ranges ``[starts[r], ends[r])`` (ends and starts
