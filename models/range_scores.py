@@ -1,0 +1,256 @@
+"""An :class:`~mocapdb.models.improved.ImprovedClassifier`'s histograms and margins on many
+frame ranges of one clip, from one pass over the clip's frames.
+
+The segmenter asks a model about thousands of overlapping ranges. Asking it clip by clip
+(:meth:`ImprovedClassifier.class_margins` on sliced, re-centred ranges) encodes every frame
+once per range that holds it, some 30 times. :class:`RangeScorer` projects each frame once
+on every decision plane of every codebook tree and gets each range's codeword counts from
+prefix sums (:mod:`mocapdb.kernels.range_codes`), centred on the range's mean where the
+representation is centred. The histograms equal the model's own on each range's features,
+up to floating-point rounding of decisions within ~1e-6 of a plane.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import weakref
+
+import numpy as np
+
+from mocapdb.kernels.features import Representation
+from mocapdb.kernels.range_codes import (
+    centred_range_counts,
+    centred_thresholds,
+    greedy_codes,
+    project,
+    tree_planes,
+)
+from mocapdb.models.clips import BODY_PARTS
+
+__all__ = ["RangeScorer", "uncentred_name"]
+
+
+@functools.lru_cache(maxsize=64)
+def uncentred_name(rep: str) -> str:
+    """The representation ``rep`` without ``center`` (what a centred range is sliced from)."""
+    return str(dataclasses.replace(Representation.parse(rep), center=False))
+
+
+class RangeScorer:
+    """One fitted ImprovedClassifier on ranges of one clip.
+
+    Parameters
+    ----------
+    est : ImprovedClassifier
+        Fitted.
+    uncentred : mapping of str to ndarray
+        The clip's features per uncentred representation name, (n_frames, n_columns) each:
+        every ``uncentred_name`` of the model's representations must be there.
+    points : array-like of int, optional
+        The frames where ranges may start or end (the segmenter's grid), increasing; running
+        counts are kept at these only. Default: every frame ``0 .. n_frames``.
+    columns : ndarray of bool, optional
+        The classes (columns of the margins) to keep; default all.
+    """
+
+    def __init__(self, est, uncentred, points=None, columns=None):
+        self.est = est
+        self.columns = columns
+        self.levels = tuple(est.selected_["levels"])
+        self._top = max(self.levels)  # deeper codes are never read: walk no further
+        n = len(next(iter(uncentred.values())))
+        self.points = np.arange(n + 1) if points is None else np.asarray(points, dtype=np.int64)
+        gaps = np.diff(self.points)
+        if self.points[0] < 0 or self.points[-1] > n or np.any(gaps <= 0):
+            raise ValueError(f"'points' must increase within [0, {n}]")
+        segment = np.repeat(np.arange(len(gaps)), gaps)  # frame -> interval between points
+        a, b = self.points[0], self.points[-1]
+        bins = 2**self._top
+        # Per encoder: ("centred", [(Z - t', Z summed up to each point)] per part), or
+        # ("uncentred", running pyramid counts at the points in the histogram's column order).
+        self._encoders = []
+        centred_z = self._centred_projections(uncentred)
+        for k, (_, enc) in enumerate(est.encoders_):
+            X = uncentred[uncentred_name(enc.representation)]
+            centred = _is_centred(enc.representation)
+            per_part = []
+            for part in BODY_PARTS:
+                origin, W, t = _planes(enc.trees_[part], self._top)
+                if centred:
+                    Z = centred_z[k, part]
+                    run = np.zeros((len(self.points), W.shape[1]))
+                    run[1:] = np.add.reduceat(
+                        Z[a:b], self.points[:-1] - a, axis=0, dtype=np.float64
+                    )
+                    # The frames' side of each test, and Z summed up to each point (the
+                    # ranges' side is a mean of Z).
+                    Z -= centred_thresholds(origin, W, t)
+                    per_part.append((Z, np.cumsum(run, axis=0, out=run)))
+                else:
+                    Z = project(X[:, enc.columns_[part]], origin, W)
+                    codes = greedy_codes(Z[a:b], t, self._top)
+                    # float32 holds these integer counts exactly (n_frames < 2**24).
+                    run = np.zeros((len(self.points), bins), dtype=np.float32)
+                    run[1:] = np.bincount(
+                        segment * bins + codes, minlength=len(gaps) * bins
+                    ).reshape(-1, bins)
+                    per_part.append(np.cumsum(run, axis=0, out=run))
+            if centred:
+                self._encoders.append(("centred", per_part))
+            else:
+                pyramid = [_coarsen(per_part, L) for L in self.levels]
+                self._encoders.append(("uncentred", np.hstack([b for p in pyramid for b in p])))
+        self._widths = [
+            (
+                data.shape[1]
+                if kind == "uncentred"
+                else len(BODY_PARTS) * sum(2**L for L in self.levels)
+            )
+            for kind, data in self._encoders
+        ]
+
+    def _centred_projections(self, uncentred) -> dict:
+        """``X @ W`` (float64) per centred encoder and part. The root centroid cancels in
+        ``z(x) - z(m)``, so the trees of all sets on one representation and part share one
+        product."""
+        groups = {}
+        for k, (_, enc) in enumerate(self.est.encoders_):
+            if _is_centred(enc.representation):
+                for part in BODY_PARTS:
+                    cols = np.asarray(enc.columns_[part])
+                    key = (uncentred_name(enc.representation), part, cols.tobytes())
+                    groups.setdefault(key, (cols, []))[1].append(k)
+        out = {}
+        for (name, part, _), (cols, members) in groups.items():
+            planes = [_planes(self.est.encoders_[k][1].trees_[part], self._top)[1] for k in members]
+            Z = np.asarray(uncentred[name][:, cols], dtype=np.float64) @ np.hstack(planes).astype(
+                np.float64
+            )
+            for k, block in zip(members, np.split(Z, len(members), axis=1), strict=True):
+                out[k, part] = np.ascontiguousarray(block)
+        return out
+
+    def histograms(self, starts, ends, *, dtype=np.float64, roots=False) -> np.ndarray:
+        """The model's histograms of the frame ranges ``[starts[r], ends[r])`` (ends and starts
+        among ``points``), shape (m, n_features), in the column order of
+        :meth:`ImprovedClassifier.transform`; ``roots`` gives their square roots (what the
+        Hellinger kernel reads), in ``dtype``."""
+        starts, ends = np.asarray(starts, dtype=np.int64), np.asarray(ends, dtype=np.int64)
+        si, ei = np.searchsorted(self.points, starts), np.searchsorted(self.points, ends)
+        last = len(self.points) - 1
+        if np.any(self.points[np.minimum(si, last)] != starts) or np.any(
+            self.points[np.minimum(ei, last)] != ends
+        ):
+            raise ValueError("every range must start and end at one of the scorer's 'points'")
+        inv_length = 1.0 / (ends - starts).astype(np.float64)[:, None]
+        # Filled block by block: one pass, in the precision the kernel's product wants.
+        out = np.empty((len(starts), sum(self._widths)), dtype=dtype)
+        col = 0
+        for (kind, data), width in zip(self._encoders, self._widths, strict=True):
+            if kind == "uncentred":
+                counts = data[ei] - data[si]  # exact
+                np.multiply(counts, inv_length.astype(dtype), out=out[:, col : col + width])
+                col += width
+                continue
+            counts = centred_range_counts(
+                [A for A, _ in data],
+                [(run[ei] - run[si]) * inv_length for _, run in data],
+                self._top,
+                starts,
+                ends,
+            )
+            counts = [x * inv_length for x in counts]
+            # ImprovedClassifier._hist's order: level after level, part after part, per set.
+            for L in self.levels:
+                for block in _coarsen(counts, L):
+                    out[:, col : col + block.shape[1]] = block
+                    col += block.shape[1]
+        return np.sqrt(out, out=out) if roots else out
+
+    def margins(self, starts, ends, *, dtype=np.float64) -> np.ndarray:
+        """Every class's weakest pairwise win on each range, (m, n_classes) (see
+        :meth:`ImprovedClassifier.class_margins`). ``dtype=np.float32`` computes the
+        Hellinger kernel's matrix product in single precision (twice as fast)."""
+        svm = self.est.svm_
+        svc = svm.svc_
+        if svm.kernel != "hellinger" or getattr(svm, "ovr_", None) or len(svc.classes_) < 3:
+            return self._keep(svm.class_margins(self.histograms(starts, ends)))
+        root_sv, norm_sv, coef = _ovo_coefficients(svc, svm.H_fit_, dtype)
+        R = self.histograms(starts, ends, dtype=dtype, roots=True)
+        # ||sqrt(h) - sqrt(s)||^2 = sum(h) + sum(s) - 2 sqrt(h) . sqrt(s): one product. Every
+        # part-level block of a histogram sums to 1, so sum(h) is the number of blocks.
+        blocks = len(self._encoders) * len(BODY_PARTS) * len(self.levels)
+        dot = R @ root_sv
+        K = np.exp(-svm.gamma_ * np.maximum((blocks + norm_sv) - 2.0 * dot, 0.0))
+        # libsvm's one-against-one decision values, as SVC.decision_function gives them.
+        dec = K @ coef + svc.intercept_
+        k = len(svc.classes_)
+        i, j = np.triu_indices(k, 1)  # libsvm's pair order
+        M = np.full((len(R), k, k), np.inf)
+        M[:, i, j], M[:, j, i] = dec, -dec
+        return self._keep(M.min(axis=2))
+
+    def _keep(self, M: np.ndarray) -> np.ndarray:
+        return M if self.columns is None else M[:, self.columns]
+
+
+def _coarsen(per_part, level: int) -> list[np.ndarray]:
+    """Each part's counts (rows, 2**depth) summed into the ``level`` codewords (children
+    ``2i, 2i+1`` of node ``i``, the greedy codes' prefix property)."""
+    out = []
+    for x in per_part:
+        while x.shape[1] > 2**level:
+            x = x[:, 0::2] + x[:, 1::2]
+        out.append(x)
+    return out
+
+
+def _ovo_coefficients(svc, H_fit: np.ndarray, dtype):
+    """:func:`_ovo_coefficients_of` once per fitted SVC and dtype (a worker scores many
+    clips with one model)."""
+    key = np.dtype(dtype).str
+    cached = _DERIVED.setdefault(svc, {})
+    if key not in cached:
+        cached[key] = _ovo_coefficients_of(svc, H_fit, dtype)
+    return cached[key]
+
+
+def _ovo_coefficients_of(svc, H_fit: np.ndarray, dtype):
+    """The support vectors' square roots (d, n_sv) in ``dtype``, their sums (n_sv,), and the
+    dual coefficients as one (n_sv, n_pairs) matrix: pair ``(i, j)`` weighs class ``i``'s
+    support vectors by ``dual_coef_[j - 1]`` and class ``j``'s by ``dual_coef_[i]`` (libsvm's
+    layout), so that all decision values are one product."""
+    S = H_fit[svc.support_]
+    k = len(svc.classes_)
+    edges = np.r_[0, np.cumsum(svc.n_support_)]
+    coef = np.zeros((len(S), k * (k - 1) // 2))
+    p = 0
+    for i in range(k):
+        for j in range(i + 1, k):
+            si, sj = slice(edges[i], edges[i + 1]), slice(edges[j], edges[j + 1])
+            coef[si, p] = svc.dual_coef_[j - 1, si]
+            coef[sj, p] = svc.dual_coef_[i, sj]
+            p += 1
+    return np.sqrt(S).T.astype(dtype), S.sum(axis=1), coef
+
+
+# What scorers derive from a fitted model, kept while the model lives: SVCs by weak key;
+# trees (unhashable dataclasses) by id, each entry holding its tree so the id stays its own.
+_DERIVED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_TREE_PLANES: dict[tuple[int, int], tuple] = {}
+
+
+def _planes(tree, level: int):
+    key = (id(tree), level)
+    hit = _TREE_PLANES.get(key)
+    if hit is None or hit[0] is not tree:
+        if len(_TREE_PLANES) > 4096:  # many models loaded in turn: start again
+            _TREE_PLANES.clear()
+        hit = _TREE_PLANES[key] = (tree, tree_planes(tree.centroids, level))
+    return hit[1]
+
+
+@functools.lru_cache(maxsize=64)
+def _is_centred(rep: str) -> bool:
+    return Representation.parse(rep).center
