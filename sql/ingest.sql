@@ -45,3 +45,7 @@ DELETE FROM labels WHERE clip_id = $clip_id;
 -- Record what an unchanged file looks like now (after a hash proved its content the same).
 UPDATE clips SET file_size = $size, file_mtime_ns = $mtime_ns, file_inode = $inode
 WHERE clip_id = $clip_id;
+
+-- name: stored_subjects -> rows
+-- Every stored subject's skeleton: what a new file of that subject must match.
+SELECT subject, content_hash, bone_order, source_path FROM skeletons;

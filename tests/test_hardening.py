@@ -238,7 +238,7 @@ def test_structured_clip_options_select_without_sql(tmp_path):
 def test_a_rerun_hashes_only_files_that_look_changed(tmp_path, monkeypatch):
     import os
 
-    from mocapdb.pipeline import ingest as ingest_module
+    from mocapdb.pipeline import ingest_tasks as ingest_module
 
     data = tmp_path / "data"
     amc1, _ = write_clip(data, "05_01", n_frames=4, seed=1)

@@ -208,26 +208,47 @@ def clip_row(src: ClipSource, sha256: str, motion: Motion, relpath: str) -> dict
 
 
 def commit_batch(
-    corpus: Corpus, clips: list[dict], skeletons: list[dict], forget_labels=()
+    corpus: Corpus,
+    clips: list[dict],
+    skeletons: list[dict],
+    forget_labels=(),
+    *,
+    fps=(),
+    file_stats=(),
+    failures=(),
 ) -> None:
-    """Insert (or replace) clip rows, and the rows of new skeletons, in one transaction.
+    """Insert (or replace) clip rows and the rows of new skeletons, forget the labels of
+    replaced clips, record new frame rates ((clip_id, fps)) and file stats ((clip_id, size,
+    mtime_ns, inode)) of unchanged files, and failures ((path, line, message)): one
+    transaction.
 
     Each clip's frames file is already in place, so every clip is whole or absent whatever
     instant the process dies at. Batching keeps DuckDB's per-statement cost off each clip.
     """
-    if not clips:
+    if not (clips or fps or file_stats or failures):
         return
-    staged = {"staged_clips": pa.Table.from_pylist(clips)}
+    staged = {}
+    if clips:
+        staged["staged_clips"] = pa.Table.from_pylist(clips)
     if skeletons:
         for key in ("skeletons", "bones", "dofs"):
             rows = [r for sk in skeletons for r in sk[key]]
             staged[f"staged_{key}"] = pa.Table.from_pylist(rows)
+    q = corpus.q.ingest
     with corpus.staged(**staged), corpus.transaction():
         if skeletons:
-            corpus.q.ingest.insert_skeletons()
-        corpus.q.ingest.replace_clips()
+            q.insert_skeletons()
+        if clips:
+            q.replace_clips()
         for clip_id in forget_labels:  # replaced by a file at another path (--replace)
-            corpus.q.ingest.forget_labels(clip_id=clip_id)
+            q.forget_labels(clip_id=clip_id)
+        # Rare (a changed --fps, a touched file, a bad file): one statement each is enough.
+        for clip_id, value in fps:
+            q.set_fps(clip_id=clip_id, fps=value)
+        for clip_id, size, mtime_ns, inode in file_stats:
+            q.set_file_stats(clip_id=clip_id, size=size, mtime_ns=mtime_ns, inode=inode)
+        for path, line, message in failures:
+            q.record_failure(source_path=path, line=line, message=message)
 
 
 def sweep_orphans(corpus: Corpus) -> int:

@@ -91,6 +91,25 @@ class Executor:
         else:
             yield from map(fn, tasks)
 
+    def map_batches(self, fn: Callable, tasks: Iterable, size: int) -> Iterator[tuple[list, list]]:
+        """(tasks, results) of each run of ``size`` tasks, in task order. Every result of a
+        batch is computed before it is yielded and the next batch starts only when the
+        caller asks for it, so the caller's commit never overlaps running workers (the
+        database can be released between batches)."""
+        tasks = list(tasks)
+        for i in range(0, len(tasks), size):
+            batch = tasks[i : i + size]
+            yield batch, self._gather(fn, batch)
+
+    def _gather(self, fn: Callable, tasks: list) -> list:
+        if self._pool is not None:
+            # Small chunks: the batch ends only when its slowest chunk does.
+            chunk = max(1, len(tasks) // (8 * self.spec.n_workers))
+            return list(self._pool.map(fn, tasks, chunksize=chunk))
+        if self._client is not None:
+            return self._client.gather(self._client.map(fn, tasks, pure=False))
+        return [fn(t) for t in tasks]
+
 
 def _dask_client(spec: ExecutorSpec):
     try:

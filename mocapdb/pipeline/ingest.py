@@ -1,33 +1,45 @@
-"""The ingest job: new and changed AMC files into the database, each clip whole or not at all."""
+"""The ingest job: new and changed motion files into the database, each clip whole or not
+at all.
+
+The driver decides from the database what each file needs (nothing, when its size, mtime
+and inode are those recorded; else a :class:`~mocapdb.pipeline.ingest_tasks.ParseTask`),
+workers parse and stage files (:func:`~mocapdb.pipeline.ingest_tasks.parse_file`, on any
+executor), and the driver commits each batch of manifests in one transaction, with no
+database access while workers run.
+
+A new subject's first file defines its bone order. Its files are parsed in parallel, each
+in its own order; resolving the manifests in file order, the driver takes the first good
+one's skeleton and parses again (with that order) the few files whose order differs, so
+the rows are those a serial ingest writes. A clip id met twice in one run waits for the
+next wave, so its second file is judged against what the first one committed.
+"""
 
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
 from mocapdb.corpus import Corpus
 from mocapdb.errors import ParseError
-from mocapdb.ingest.amc import Motion, read_amc
-from mocapdb.ingest.asf import Skeleton, read_asf
-from mocapdb.ingest.bvh import read_bvh
 from mocapdb.ingest.limits import DEFAULT_LIMITS, ReadLimits
-from mocapdb.ingest.scan import ClipSource, check_fps, plan
-from mocapdb.pipeline.clip_store import (
-    bvh_skeleton_rows,
-    clip_row,
-    commit_batch,
-    frames_file_name,
-    skeleton_rows,
-    sweep_orphans,
-    write_frames,
+from mocapdb.ingest.scan import ClipSource, plan
+from mocapdb.pipeline.clip_store import commit_batch, sweep_orphans
+from mocapdb.pipeline.executors import Executor
+from mocapdb.pipeline.ingest_tasks import (
+    Parsed,
+    ParseTask,
+    Subject,
+    fps_of_frame_time,
+    mismatch,
+    parse_file,
+    sha256_of,
 )
 
-# Clips per transaction: big enough to amortise DuckDB's per-statement cost, small enough
-# that a killed run redoes little.
+__all__ = ["BATCH", "IngestReport", "fps_of_frame_time", "ingest", "sha256_of"]
+
+# Files parsed per transaction: big enough to amortise DuckDB's per-statement cost and the
+# executor's per-batch start, small enough that a killed run redoes little.
 BATCH = 64
 
 
@@ -51,11 +63,6 @@ class IngestReport:
             f"unchanged {len(self.unchanged)}, failed {len(self.failed)} "
             f"({self.frames:,} frames read)"
         )
-
-
-def sha256_of(path: Path) -> str:
-    with open(path, "rb") as fh:
-        return hashlib.file_digest(fh, "sha256").hexdigest()
 
 
 @dataclass(frozen=True)
@@ -89,8 +96,9 @@ def ingest(
     verify: bool = False,
     limits: ReadLimits = DEFAULT_LIMITS,
     progress=None,
+    executor: Executor | None = None,
 ) -> IngestReport:
-    """Ingest every AMC file under ``paths`` into ``db``; ``corpus`` names the corpus the
+    """Ingest every motion file under ``paths`` into ``db``; ``corpus`` names the corpus the
     clips belong to (default: from their folder).
 
     Unchanged files (same sha256 as the stored clip) are skipped; a changed file replaces its
@@ -102,162 +110,226 @@ def ingest(
     ``replace``: then the new file's motion replaces it and the old motion's labels go.
     A file whose size, modification time and inode are those recorded is not read again
     (a re-run touches no unchanged byte); ``verify`` hashes every file anyway. ``limits``
-    bounds what one file may hold (bytes after decompression, frames, bones).
+    bounds what one file may hold (bytes after decompression, frames, bones). Files are
+    parsed on ``executor`` (default: in this process); the rows are the same on any.
     """
     report = IngestReport()
-    root = db.frames_dir
     sweep_orphans(db)
     sources, errors = plan(paths, asf=Path(asf) if asf else None, fps=fps, corpus=corpus)
-    for err in errors:
-        _fail(db, report, err)
-    known = {r[0]: _Known(*r[1:]) for r in db.q.ingest.clip_state()}
-    skeletons = _SkeletonCache(db, limits)
-    batch = _Batch(db, root, report)
-    for src in sources:
-        try:
-            _ingest_one(db, src, known, skeletons, batch, report, replace, verify, limits)
-        except ParseError as err:
-            _fail(db, report, err)
-        if len(batch.clips) >= BATCH:
-            batch.commit()
-        if progress is not None:
-            progress(src)
-    batch.commit()
+    if errors:
+        commit_batch(db, [], [], failures=[(e.path, e.line, e.reason) for e in errors])
+        report.failed += [(e.path, e.line, e.reason) for e in errors]
+    run = _Run(db, report, replace, verify, limits, progress)
+    executor = executor or Executor()
+    pending = list(sources)
+    while pending:
+        wave, pending = _one_per_clip(pending)
+        run.wave(wave, executor)
     if report.ingested or report.replaced:
         db.refresh_frames_view()
     sweep_orphans(db)
     return report
 
 
-def _ingest_one(
-    db: Corpus, src: ClipSource, known, skeletons, batch, report, replace, verify, limits
-) -> None:
-    root = db.frames_dir
-    old = known.get(src.clip_id)
-    stat = _stat(src.amc)
-    if (
-        not verify
-        and old is not None
-        and old.source_path == str(src.amc)
-        and old.same_file(stat)
-        and (root / old.frames_file).is_file()
-    ):
-        _keep_unchanged(db, src, old, report)
-        return
-    sha = _hash(src.amc)
-    other_file = old is not None and old.source_path != str(src.amc)
-    if other_file and not replace:
-        raise ParseError(
-            src.amc,
-            None,
-            f"clip id {src.clip_id!r} is already the clip of {old.source_path}; rename one of "
-            "the files, or pass --replace to make this one replace it",
+def _one_per_clip(sources: list[ClipSource]):
+    """(the first file of each clip id, the files of ids already taken): a second file of an
+    id is judged against what the first one committed, as a serial run would."""
+    seen, first, later = set(), [], []
+    for src in sources:
+        (later if src.clip_id in seen else first).append(src)
+        seen.add(src.clip_id)
+    return first, later
+
+
+@dataclass
+class _Job:
+    """One file of a wave: its stats, the stored clip of its id, and its task (None: the
+    file is unchanged by its stats, or could not be stat'ed)."""
+
+    src: ClipSource
+    stat: object = None
+    old: _Known | None = None
+    task: ParseTask | None = None
+    error: ParseError | None = None
+
+
+class _Run:
+    """One ingest's state: what the database holds, updated as batches commit."""
+
+    def __init__(self, db: Corpus, report, replace, verify, limits, progress):
+        self.db, self.report, self.progress = db, report, progress
+        self.replace, self.verify, self.limits = replace, verify, limits
+        self.root = db.frames_dir
+        self.known = {r[0]: _Known(*r[1:]) for r in db.q.ingest.clip_state()}
+        self.subjects = {s: Subject(h, tuple(o), f) for s, h, o, f in db.q.ingest.stored_subjects()}
+
+    def wave(self, sources: list[ClipSource], executor: Executor) -> None:
+        jobs = [self._job(src) for src in sources]
+        for batch in _batches(jobs, BATCH):
+            tasks = [j.task for j in batch if j.task is not None]
+            results = next(executor.map_batches(parse_file, tasks, len(tasks)))[1] if tasks else []
+            by_job = iter(results)
+            out, redo = _Out(), []
+            for job in batch:
+                res = next(by_job) if job.task is not None else None
+                self._resolve(job, res, out, redo)
+            if redo:
+                again = next(executor.map_batches(parse_file, [j.task for j in redo], len(redo)))
+                for job, res in zip(redo, again[1], strict=True):
+                    self._resolve(job, res, out, None)
+            self._commit(out)
+            if self.progress is not None:
+                for job in batch:
+                    self.progress(job.src)
+
+    def _job(self, src: ClipSource) -> _Job:
+        old = self.known.get(src.clip_id)
+        try:
+            stat = _stat(src.amc)
+        except ParseError as err:
+            return _Job(src, error=err)
+        if (
+            not self.verify
+            and old is not None
+            and old.source_path == str(src.amc)
+            and old.same_file(stat)
+            and (self.root / old.frames_file).is_file()
+        ):
+            return _Job(src, stat, old)
+        other_file = old is not None and old.source_path != str(src.amc)
+        refuse = None
+        if other_file and not self.replace:
+            refuse = (
+                f"clip id {src.clip_id!r} is already the clip of {old.source_path}; rename "
+                "one of the files, or pass --replace to make this one replace it"
+            )
+        same = old if old is not None and not other_file else None
+        task = ParseTask(
+            src,
+            str(self.root),
+            self.limits,
+            known_sha=same.sha256 if same else None,
+            known_frames=same.frames_file if same else None,
+            subject=self.subjects.get(src.subject) if src.format != "bvh" else None,
+            refuse=refuse,
         )
-    if old is not None and not other_file and old.sha256 == sha:
-        if (root / old.frames_file).is_file():
-            # Touched, same bytes: remember how it looks now, so the next run skips the hash.
-            _keep_unchanged(db, src, old, report, stat)
+        return _Job(src, stat, old, task)
+
+    def _resolve(self, job: _Job, res: Parsed | None, out: _Out, redo: list | None) -> None:
+        """Turn one manifest into rows, in file order; a new subject's files that must be
+        parsed again in its decided bone order go to ``redo``."""
+        src, old = job.src, job.old
+        if job.error is not None:
+            out.fail(job.error.path, job.error.line, job.error.reason)
             return
-    if src.format == "bvh":
-        src, motion, rows = _read_bvh(src, skeletons, limits)
-    else:
-        motion, rows = _read_amc(src, skeletons, limits)
-    relpath = frames_file_name(src.subject, src.clip_id, sha)
-    write_frames(root, relpath, src.clip_id, sha, motion)
-    if rows is not None:
-        batch.skeletons.append(rows)
-    batch.clips.append(clip_row(src, sha, motion, relpath) | _stat_row(stat))
-    if other_file:
-        batch.forget_labels.append(src.clip_id)
-    if old is not None and old.frames_file != relpath:
-        batch.obsolete.append(root / old.frames_file)
-    known[src.clip_id] = _Known(sha, relpath, str(src.amc), src.fps, *_stat_key(stat))
-    batch.done.append(
-        (report.replaced if old is not None else report.ingested, src.clip_id, motion.n_frames)
-    )
+        if res is None or res.unchanged:
+            self._unchanged(src, old, out, None if res is None else job.stat)
+            return
+        if job.task.subject is None and src.format != "bvh" and res.content_hash is not None:
+            decided = self.subjects.get(src.subject)
+            if decided is not None:  # decided by an earlier file of this run
+                if res.content_hash != decided.content_hash:
+                    out.fail(str(src.amc), None, mismatch(src, decided))
+                    return
+                if res.error is not None or res.bone_order != decided.bone_order:
+                    if redo is None:  # cannot happen: a redo task has its subject
+                        raise AssertionError(f"{src.amc}: parsed twice without a layout")
+                    job.task = _with_subject(job.task, decided)
+                    redo.append(job)
+                    return
+                res = _without_skeleton(res)
+        if res.error is not None:
+            out.fail(*res.error)
+            return
+        if res.skeleton is not None:
+            if res.subject in self.subjects:
+                res = _without_skeleton(res)
+            else:
+                self.subjects[res.subject] = Subject(
+                    res.content_hash, res.bone_order, res.stored_from
+                )
+        self._accept(job, res, out)
 
-
-def _keep_unchanged(db: Corpus, src: ClipSource, old: _Known, report, stat=None) -> None:
-    """An unchanged file: only its frame rate (from --fps or a CSV) and, after a hash, its
-    file stats may need recording."""
-    if src.fps is not None and old.fps != src.fps:
-        db.q.ingest.set_fps(clip_id=src.clip_id, fps=src.fps)
-    if stat is not None:
-        row = _stat_row(stat)
-        db.q.ingest.set_file_stats(
-            clip_id=src.clip_id,
-            size=row["file_size"],
-            mtime_ns=row["file_mtime_ns"],
-            inode=row["file_inode"],
+    def _accept(self, job: _Job, res: Parsed, out: _Out) -> None:
+        src, old = job.src, job.old
+        clip = res.clip | _stat_row(job.stat)
+        relpath = clip["frames_file"]
+        out.clips.append(clip)
+        if res.skeleton is not None:
+            out.skeletons.append(res.skeleton)
+        if old is not None and old.source_path != str(src.amc):
+            out.forget_labels.append(src.clip_id)
+        if old is not None and old.frames_file != relpath:
+            out.obsolete.append(self.root / old.frames_file)
+        self.known[src.clip_id] = _Known(
+            res.sha256, relpath, str(src.amc), clip["fps"], *_stat_key(job.stat)
         )
-    report.unchanged.append(src.clip_id)
+        bucket = self.report.replaced if old is not None else self.report.ingested
+        out.done.append((bucket, src.clip_id, res.n_frames))
 
+    def _unchanged(self, src: ClipSource, old: _Known, out: _Out, stat) -> None:
+        """An unchanged file: only its frame rate (from --fps or a CSV) and, after a hash,
+        its file stats may need recording."""
+        if src.fps is not None and old.fps != src.fps:
+            out.fps.append((src.clip_id, src.fps))
+        if stat is not None:
+            out.file_stats.append((src.clip_id, *_stat_key(stat)))
+        out.done.append((self.report.unchanged, src.clip_id, 0))
 
-def _read_amc(src: ClipSource, skeletons, limits: ReadLimits):
-    """(motion, rows of a new skeleton or None) of an AMC file."""
-    try:
-        skeleton, bone_order, new_skeleton = skeletons.get(src)
-    except ParseError as err:
-        if err.path == str(src.amc):
-            raise
-        # Report the clip that could not go in; the message keeps the ASF's own location.
-        raise ParseError(src.amc, None, f"its skeleton cannot be read: {err}") from err
-    motion = read_amc(src.amc, skeleton, bone_order=bone_order, limits=limits)
-    if not new_skeleton:
-        return motion, None
-    skeletons.stored(src.subject, skeleton, motion.bone_order)
-    return motion, skeleton_rows(src.subject, skeleton, _hash(src.asf), motion.bone_order)
-
-
-def _read_bvh(src: ClipSource, skeletons, limits: ReadLimits):
-    """(the source with its subject and fps filled in, motion in stored layout, rows of a
-    new skeleton or None) of a BVH file: the hierarchy is the skeleton, keyed by its hash."""
-    skeleton, bvh = read_bvh(src.amc, max_bytes=limits.max_bytes)
-    if bvh.n_frames > limits.max_frames:
-        raise ParseError(
-            src.amc, None, f"more than {limits.max_frames} frames (ReadLimits.max_frames)"
+    def _commit(self, out: _Out) -> None:
+        commit_batch(
+            self.db,
+            out.clips,
+            out.skeletons,
+            out.forget_labels,
+            fps=out.fps,
+            file_stats=out.file_stats,
+            failures=out.failures,
         )
-    subject = "bvh-" + skeleton.content_hash()[:12]
-    fps = src.fps if src.fps is not None else fps_of_frame_time(bvh.frame_time)
-    try:
-        check_fps(fps)
-    except ValueError as e:
-        raise ParseError(src.amc, None, f"Frame Time {bvh.frame_time!r}: {e}") from None
-    src = dataclasses.replace(src, subject=subject, fps=fps)
-    perm, layout = skeleton.stored_layout()
-    order = tuple(dict.fromkeys(name for name, _ in layout))
-    values = np.ascontiguousarray(bvh.values[:, perm])
-    motion = Motion(path=str(src.amc), values=values, bone_order=order, angle_unit="deg")
-    if skeletons.has(subject):
-        return src, motion, None
-    skeletons.layout[subject] = (skeleton.content_hash(), order, str(src.amc))
-    return src, motion, bvh_skeleton_rows(subject, skeleton, _hash(src.amc))
-
-
-def fps_of_frame_time(frame_time: float) -> float:
-    """1 / Frame Time, snapped to a whole rate when the file rounded it (0.016667 -> 60)."""
-    fps = 1.0 / frame_time
-    whole = round(fps)
-    return float(whole) if whole and abs(fps - whole) < 1e-3 * fps else fps
-
-
-class _Batch:
-    """Clips parsed and written to Parquet, waiting for their rows to be committed."""
-
-    def __init__(self, db: Corpus, root, report):
-        self.db, self.root, self.report = db, root, report
-        self.clips, self.skeletons, self.obsolete, self.done = [], [], [], []
-        self.forget_labels: list[str] = []
-
-    def commit(self):
-        commit_batch(self.db, self.clips, self.skeletons, self.forget_labels)
-        for f in self.obsolete:
+        for f in out.obsolete:
             f.unlink(missing_ok=True)  # a replaced clip's old file, invisible since the commit
-        for bucket, clip_id, n in self.done:
+        for bucket, clip_id, n in out.done:
             bucket.append(clip_id)
             self.report.frames += n
-        self.clips, self.skeletons, self.obsolete, self.done = [], [], [], []
-        self.forget_labels = []
+        self.report.failed += out.failures
+
+
+@dataclass
+class _Out:
+    """A batch's rows and actions, waiting for its one transaction."""
+
+    clips: list = field(default_factory=list)
+    skeletons: list = field(default_factory=list)
+    forget_labels: list = field(default_factory=list)
+    obsolete: list = field(default_factory=list)
+    fps: list = field(default_factory=list)
+    file_stats: list = field(default_factory=list)
+    failures: list = field(default_factory=list)
+    done: list = field(default_factory=list)
+
+    def fail(self, path, line, message) -> None:
+        self.failures.append((str(path), line, message))
+
+
+def _batches(jobs: list[_Job], size: int):
+    """Runs of jobs holding ``size`` files to parse each (files skipped ride along)."""
+    batch, n = [], 0
+    for job in jobs:
+        batch.append(job)
+        n += job.task is not None
+        if n >= size:
+            yield batch
+            batch, n = [], 0
+    if batch:
+        yield batch
+
+
+def _with_subject(task: ParseTask, subject: Subject) -> ParseTask:
+    return dataclasses.replace(task, subject=subject)
+
+
+def _without_skeleton(res: Parsed) -> Parsed:
+    return dataclasses.replace(res, skeleton=None)
 
 
 def _stat(path: Path):
@@ -270,59 +342,3 @@ def _stat(path: Path):
 def _stat_row(stat) -> dict:
     size, mtime_ns, inode = _stat_key(stat)
     return {"file_size": size, "file_mtime_ns": mtime_ns, "file_inode": inode}
-
-
-def _hash(path: Path) -> str:
-    try:
-        return sha256_of(path)
-    except IsADirectoryError:
-        raise ParseError(path, None, "is a directory, expected a file") from None
-    except OSError as e:
-        raise ParseError(path, None, f"cannot read file: {e.strerror or e}") from None
-
-
-def _fail(db: Corpus, report: IngestReport, err: ParseError) -> None:
-    report.failed.append((err.path, err.line, err.reason))
-    db.q.ingest.record_failure(source_path=err.path, line=err.line, message=err.reason)
-
-
-class _SkeletonCache:
-    """Skeletons by subject: parsed once per run, checked against what the database holds."""
-
-    def __init__(self, db: Corpus, limits: ReadLimits):
-        self.db, self.limits = db, limits
-        self.parsed: dict[Path, Skeleton] = {}
-        self.layout: dict[str, tuple[str, tuple[str, ...]]] = {}
-
-    def get(self, src: ClipSource):
-        """(skeleton, bone order to lay frames out in or None, whether the subject is new)."""
-        if src.asf not in self.parsed:
-            self.parsed[src.asf] = read_asf(src.asf, limits=self.limits)
-        skeleton = self.parsed[src.asf]
-        if src.subject not in self.layout:
-            rows = self.db.q.ingest.skeleton_of(subject=src.subject)
-            if not rows:
-                return skeleton, None, True
-            content_hash, order, stored_from = rows[0]
-            self.layout[src.subject] = (content_hash, tuple(order), stored_from)
-        content_hash, order, stored_from = self.layout[src.subject]
-        if skeleton.content_hash() != content_hash:
-            raise ParseError(
-                src.amc,
-                None,
-                f"subject {src.subject!r} already has a different skeleton ({stored_from}); "
-                f"{src.asf} does not match it",
-            )
-        return skeleton, order, False
-
-    def has(self, subject: str) -> bool:
-        """Whether the subject's skeleton is stored (or about to be, in this batch)."""
-        if subject not in self.layout:
-            rows = self.db.q.ingest.skeleton_of(subject=subject)
-            if not rows:
-                return False
-            self.layout[subject] = tuple(rows[0])
-        return True
-
-    def stored(self, subject: str, skeleton: Skeleton, order) -> None:
-        self.layout[subject] = (skeleton.content_hash(), tuple(order), skeleton.path)

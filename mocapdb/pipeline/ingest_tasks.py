@@ -1,0 +1,192 @@
+"""Parsing one motion file, as any worker can: hash it, read it, write its staged Parquet file
+(atomically), and return a small manifest for the driver to commit.
+
+A :class:`ParseTask` carries all a worker needs (paths and small values decided by the
+driver from the database before it fans out); :func:`parse_file` never opens the DuckDB file
+and never raises for a bad file: the error travels back in the manifest, because the driver
+records it beside the clips that did go in. See :mod:`mocapdb.pipeline.ingest` for how the
+driver turns manifests into rows.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import hashlib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from mocapdb.errors import ParseError
+from mocapdb.ingest.amc import Motion, read_amc
+from mocapdb.ingest.asf import Skeleton, read_asf
+from mocapdb.ingest.bvh import read_bvh
+from mocapdb.ingest.limits import ReadLimits
+from mocapdb.ingest.scan import ClipSource, check_fps
+from mocapdb.pipeline.clip_store import (
+    bvh_skeleton_rows,
+    clip_row,
+    frames_file_name,
+    skeleton_rows,
+    write_frames,
+)
+
+
+@dataclass(frozen=True)
+class Subject:
+    """A subject's stored (or already decided) skeleton: what its next files must match."""
+
+    content_hash: str
+    bone_order: tuple[str, ...]
+    stored_from: str  # the skeleton file that defined it, for the mismatch message
+
+
+@dataclass(frozen=True)
+class ParseTask:
+    """One file to parse and what the database already says about it."""
+
+    src: ClipSource
+    frames_dir: str
+    limits: ReadLimits
+    # The stored clip's sha256 and frames file when this path is that clip's own file: an
+    # equal hash (a touched file) means unchanged.
+    known_sha: str | None = None
+    known_frames: str | None = None
+    # An AMC's subject as stored or decided in this run; None: a new subject, laid out in
+    # this file's own bone order, its skeleton rows returned.
+    subject: Subject | None = None
+    refuse: str | None = None  # why the file may not go in, reported after it was hashed
+
+
+@dataclass(frozen=True)
+class Parsed:
+    """What a worker made of one file. ``error`` is (path, line, reason) of a ParseError."""
+
+    sha256: str | None = None
+    unchanged: bool = False
+    clip: dict | None = None  # the clip row, without the file stats (the driver has them)
+    skeleton: dict | None = None  # rows of the file's skeleton, when it may be new
+    subject: str | None = None
+    content_hash: str | None = None  # of the file's skeleton, when it could be read
+    bone_order: tuple[str, ...] | None = None
+    stored_from: str | None = None
+    n_frames: int = 0
+    error: tuple[str, int | None, str] | None = None
+
+
+def parse_file(task: ParseTask) -> Parsed:
+    """Hash, read and stage one file (a pure function of its task; runs in any worker)."""
+    src, seen = task.src, {}
+    try:
+        sha = _hash(src.amc)
+        if task.refuse:
+            raise ParseError(src.amc, None, task.refuse)
+        frames_dir = Path(task.frames_dir)
+        if task.known_sha == sha and (frames_dir / task.known_frames).is_file():
+            return Parsed(sha, unchanged=True)
+        if src.format == "bvh":
+            src, motion, rows, seen = _read_bvh(src, sha, task.limits)
+        else:
+            motion, rows, seen = _read_amc(src, task, seen)
+        relpath = frames_file_name(src.subject, src.clip_id, sha)
+        write_frames(frames_dir, relpath, src.clip_id, sha, motion)
+        return Parsed(
+            sha,
+            clip=clip_row(src, sha, motion, relpath),
+            skeleton=rows,
+            subject=src.subject,
+            bone_order=tuple(motion.bone_order),
+            n_frames=motion.n_frames,
+            **seen,
+        )
+    except ParseError as err:
+        # ParseError does not survive pickling (its args are the formatted text): send parts.
+        return Parsed(error=(err.path, err.line, err.reason), **seen)
+
+
+def _read_amc(src: ClipSource, task: ParseTask, seen: dict):
+    """(motion, rows of a new skeleton or None, what was seen of the skeleton)."""
+    try:
+        skeleton = _asf(src.asf, task.limits, *_stat_key(src.asf))
+    except ParseError as err:
+        if err.path == str(src.amc):
+            raise
+        # Report the clip that could not go in; the message keeps the ASF's own location.
+        raise ParseError(src.amc, None, f"its skeleton cannot be read: {err}") from err
+    seen.update(content_hash=skeleton.content_hash(), stored_from=skeleton.path)
+    known = task.subject
+    if known is not None and skeleton.content_hash() != known.content_hash:
+        raise ParseError(src.amc, None, mismatch(src, known))
+    order = None if known is None else known.bone_order
+    motion = read_amc(src.amc, skeleton, bone_order=order, limits=task.limits)
+    if known is not None:
+        return motion, None, seen
+    return motion, skeleton_rows(src.subject, skeleton, _hash(src.asf), motion.bone_order), seen
+
+
+def mismatch(src: ClipSource, known: Subject) -> str:
+    return (
+        f"subject {src.subject!r} already has a different skeleton ({known.stored_from}); "
+        f"{src.asf} does not match it"
+    )
+
+
+@functools.lru_cache(maxsize=64)
+def _asf(path: Path, limits: ReadLimits, *stat_key) -> Skeleton:
+    # Parsed once per worker for all of a subject's files; the file's stats are in the key,
+    # so an edited ASF is read again (a serial executor keeps this cache across runs).
+    return read_asf(path, limits=limits)
+
+
+def _stat_key(path: Path):
+    try:
+        st = path.stat()
+    except OSError:
+        return ()  # read_asf reports the missing file
+    return st.st_size, st.st_mtime_ns, st.st_ino
+
+
+def _read_bvh(src: ClipSource, sha: str, limits: ReadLimits):
+    """(the source with its subject and fps filled in, motion in stored layout, rows of its
+    skeleton, what was seen) of a BVH file: the hierarchy is the skeleton, keyed by its
+    hash; the driver keeps the rows only for a subject it does not have yet."""
+    skeleton, bvh = read_bvh(src.amc, max_bytes=limits.max_bytes)
+    if bvh.n_frames > limits.max_frames:
+        raise ParseError(
+            src.amc, None, f"more than {limits.max_frames} frames (ReadLimits.max_frames)"
+        )
+    subject = "bvh-" + skeleton.content_hash()[:12]
+    fps = src.fps if src.fps is not None else fps_of_frame_time(bvh.frame_time)
+    try:
+        check_fps(fps)
+    except ValueError as e:
+        raise ParseError(src.amc, None, f"Frame Time {bvh.frame_time!r}: {e}") from None
+    src = dataclasses.replace(src, subject=subject, fps=fps)
+    perm, layout = skeleton.stored_layout()
+    order = tuple(dict.fromkeys(name for name, _ in layout))
+    values = np.ascontiguousarray(bvh.values[:, perm])
+    motion = Motion(path=str(src.amc), values=values, bone_order=order, angle_unit="deg")
+    rows = bvh_skeleton_rows(subject, skeleton, sha)
+    return src, motion, rows, {"content_hash": skeleton.content_hash(), "stored_from": str(src.amc)}
+
+
+def fps_of_frame_time(frame_time: float) -> float:
+    """1 / Frame Time, snapped to a whole rate when the file rounded it (0.016667 -> 60)."""
+    fps = 1.0 / frame_time
+    whole = round(fps)
+    return float(whole) if whole and abs(fps - whole) < 1e-3 * fps else fps
+
+
+def sha256_of(path: Path) -> str:
+    with open(path, "rb") as fh:
+        return hashlib.file_digest(fh, "sha256").hexdigest()
+
+
+def _hash(path: Path) -> str:
+    try:
+        return sha256_of(path)
+    except IsADirectoryError:
+        raise ParseError(path, None, "is a directory, expected a file") from None
+    except OSError as e:
+        raise ParseError(path, None, f"cannot read file: {e.strerror or e}") from None
