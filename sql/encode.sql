@@ -60,3 +60,8 @@ GROUP BY fc.clip_id, l.level, fc.part, fc.code >> (fc.level - l.level);
 -- name: encoded_clips -> column
 -- Clips that already have codes of a codebook set.
 SELECT DISTINCT clip_id FROM frame_codes WHERE codebook_id = $codebook_id;
+
+-- name: insert_staged_codes -> write
+-- Deepest greedy codes computed by the encode tasks (the tsvq_encode kernel, in workers).
+INSERT INTO frame_codes
+SELECT clip_id, frame, $codebook_id, $part, $level, code FROM staged_codes;

@@ -7,6 +7,7 @@ import click
 from mocapdb.cli.app import (
     clip_options,
     db_option,
+    executor_options,
     library_errors,
     main,
     open_corpus,
@@ -15,6 +16,7 @@ from mocapdb.cli.app import (
 )
 from mocapdb.pipeline.codebooks import MAX_DEPTH, FitParams, fit_codebooks
 from mocapdb.pipeline.encode import encode_clips
+from mocapdb.pipeline.executors import Executor
 from mocapdb.pipeline.frames import select_clips
 
 
@@ -120,9 +122,12 @@ def codebook_fit(
 @click.option("--string-levels", help="Levels of the motion strings, e.g. 1-13 (default: all).")
 @click.option("--histogram-levels", help="Levels of the pose histograms (default: 1-8).")
 @click.option("--new-only", is_flag=True, help="Skip clips already encoded with this codebook.")
+@executor_options
 @click.option("--quiet", "-q", is_flag=True, help="No progress bar.")
 @library_errors
-def encode(db_path, codebook_id, selection, string_levels, histogram_levels, new_only, quiet):
+def encode(
+    db_path, codebook_id, selection, string_levels, histogram_levels, new_only, executor, quiet
+):
     """Encode clips with a codebook: frame_codes, motion_strings and pose_histograms.
 
     \b
@@ -133,7 +138,7 @@ def encode(db_path, codebook_id, selection, string_levels, histogram_levels, new
     """
     strings = parse_levels(string_levels, "--string-levels")
     histograms = parse_levels(histogram_levels, "--histogram-levels")
-    with open_corpus(db_path) as db:
+    with open_corpus(db_path) as db, Executor(executor) as workers:
         clip_ids = select_clips(db, selection)
         bar = progress_bar(len(clip_ids), quiet, "clip")
         try:
@@ -145,6 +150,7 @@ def encode(db_path, codebook_id, selection, string_levels, histogram_levels, new
                 histogram_levels=histograms,
                 only_new=new_only,
                 progress=bar.update if bar else None,
+                executor=workers,
             )
         finally:
             if bar:

@@ -10,6 +10,7 @@ import click
 from mocapdb.cli.app import (
     db_option,
     echo_rows,
+    executor_options,
     json_option,
     library_errors,
     main,
@@ -18,6 +19,7 @@ from mocapdb.cli.app import (
 )
 from mocapdb.ingest.limits import DEFAULT_LIMITS
 from mocapdb.ingest.scan import check_fps, find_amc_files
+from mocapdb.pipeline.executors import Executor
 from mocapdb.pipeline.export import FORMATS, export_clip
 from mocapdb.pipeline.ingest import ingest as run_ingest
 from mocapdb.pipeline.label_sets import import_labels
@@ -73,9 +75,10 @@ def _fps_flag(value):
     show_default=True,
     help="Most frames in one file.",
 )
+@executor_options
 @click.option("--quiet", "-q", is_flag=True, help="No progress bar.")
 @library_errors
-def ingest(paths, db_path, corpus, asf, fps, replace, verify, max_mb, max_frames, quiet):
+def ingest(paths, db_path, corpus, asf, fps, replace, verify, max_mb, max_frames, executor, quiet):
     """Ingest AMC files (and their ASF skeletons) into the database.
 
     Folders are walked for *.amc and *.amc.gz. Each clip goes in whole or not at all;
@@ -86,8 +89,10 @@ def ingest(paths, db_path, corpus, asf, fps, replace, verify, max_mb, max_frames
     Example:
         mocapdb ingest ../shared/data --db mocap.duckdb
         mocapdb ingest walk.amc --asf actor.asf --fps 60 --db mocap.duckdb
+        mocapdb ingest ../shared/data --db mocap.duckdb --executor dask \\
+            --scheduler tcp://10.0.0.5:8786
     """
-    with open_corpus(db_path) as db:
+    with open_corpus(db_path) as db, Executor(executor) as workers:
         bar = progress_bar(len(find_amc_files(paths)), quiet, "clip")
         try:
             report = run_ingest(
@@ -102,6 +107,7 @@ def ingest(paths, db_path, corpus, asf, fps, replace, verify, max_mb, max_frames
                     DEFAULT_LIMITS, max_bytes=max_mb << 20, max_frames=max_frames
                 ),
                 progress=(lambda _src: bar.update(1)) if bar else None,
+                executor=workers,
             )
         finally:
             if bar:

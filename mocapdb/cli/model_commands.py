@@ -6,11 +6,19 @@ from pathlib import Path
 
 import click
 
-from mocapdb.cli.app import clip_options, db_option, library_errors, main, open_corpus
+from mocapdb.cli.app import (
+    clip_options,
+    db_option,
+    executor_options,
+    library_errors,
+    main,
+    open_corpus,
+)
 from mocapdb.models.protocols import PROTOCOLS
 from mocapdb.models.registry import DEFAULT_METHOD, user_methods
 from mocapdb.pipeline.evaluate import evaluate as run_evaluation
 from mocapdb.pipeline.evaluate import format_report
+from mocapdb.pipeline.executors import Executor
 from mocapdb.pipeline.frames import select_clips
 from mocapdb.pipeline.label import label_clips
 from mocapdb.pipeline.train import train_model
@@ -62,8 +70,9 @@ def train(db_path, model, method, labels_source, random_state, representation):
 @db_option
 @click.option("--model", required=True, help="A model stored by `mocapdb train`.")
 @clip_options
+@executor_options
 @library_errors
-def label(db_path, model, selection):
+def label(db_path, model, selection, executor):
     """Label clips with a stored model: writes the scores and predictions tables.
 
     A prediction's label is the model's decision: one of its classes, or 'unknown' for a
@@ -77,8 +86,8 @@ def label(db_path, model, selection):
         mocapdb query --db mocap.duckdb "SELECT clip_id, label, best_label, confidence
             FROM predictions WHERE model = 'hdm05' AND label = 'unknown'"
     """
-    with open_corpus(db_path) as db:
-        r = label_clips(db, model, select_clips(db, selection))
+    with open_corpus(db_path) as db, Executor(executor) as workers:
+        r = label_clips(db, model, select_clips(db, selection), executor=workers)
     shown = ", ".join(f"{k} {v}" for k, v in r.counts.items())
     click.echo(f"model {r.model}: labelled {r.n_clips} clips ({shown})")
 

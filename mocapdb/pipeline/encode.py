@@ -1,10 +1,12 @@
 """Encoding clips with a stored codebook set: frame_codes, motion_strings, pose_histograms.
 
-Features are computed per clip in numpy (a pure function of the frames and the skeleton);
-the codes come from the ``tsvq_encode`` SQL function over the staged feature vectors; run
-lengths and histograms are SQL (window functions, GROUP BY) over the one stored deep code.
-Each batch of clips is replaced in one transaction, so a killed encode leaves every clip
-either encoded as before or encoded anew.
+Each clip is an :class:`EncodeTask` (its Parquet file, skeleton layout, representation and
+the set's trees as a file, by path and sha256) run by :func:`encode_task` on any executor:
+features in numpy, then each part's deepest greedy code, the same kernel (and so the same
+codes) as the ``tsvq_encode`` SQL function. The driver stages a batch's codes and derives
+run lengths and histograms in SQL (window functions, GROUP BY) over the one stored deep
+code. Each batch of clips is replaced in one transaction, so a killed encode leaves every
+clip either encoded as before or encoded anew.
 """
 
 from __future__ import annotations
@@ -14,12 +16,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.parquet as pq
 
 from mocapdb.corpus import Corpus
 from mocapdb.errors import CodebookError
-from mocapdb.kernels.features import Representation
+from mocapdb.kernels.features import Representation, SkeletonLayout, features
+from mocapdb.kernels.tsvq import encode_greedy
 from mocapdb.pipeline.codebooks import codebook_set, part_columns
-from mocapdb.pipeline.frames import all_clips, iter_clip_features
+from mocapdb.pipeline.executors import Executor
+from mocapdb.pipeline.frames import Layouts, all_clips, clip_subjects
+from mocapdb.pipeline.tree_files import export_trees, load_trees
 
 # Clips encoded per transaction: bounds memory, and what a killed encode redoes.
 CLIP_BATCH = 64
@@ -58,13 +64,15 @@ def encode_clips(
     string_parts=("full",),
     only_new: bool = False,
     progress=None,
+    executor: Executor | None = None,
 ) -> EncodeReport:
     """Encode clips (default: every clip) with a stored codebook set.
 
     ``string_levels`` defaults to every level of the set, ``histogram_levels`` to
     1..min(depth, 8); motion strings are built for ``string_parts`` (the paper uses the
     full-body codebook). ``only_new`` skips clips that already have codes of this set.
-    ``progress`` is called with the number of clips done after each batch.
+    ``progress`` is called with the number of clips done after each batch. Clips are encoded
+    on ``executor`` (default: in this process); the rows are the same on any.
     """
     cb = codebook_set(corpus, codebook_id)
     rep = Representation.parse(cb["representation"])
@@ -85,15 +93,16 @@ def encode_clips(
         codebook_id, string_levels=string_levels, histogram_levels=histogram_levels
     )
     t0 = time.perf_counter()
-    parts = [p for p in cb["parts"]]
-    for i in range(0, len(clip_ids), CLIP_BATCH):
-        batch = clip_ids[i : i + CLIP_BATCH]
-        staged = _stage(corpus, batch, rep, parts)
+    parts = tuple(cb["parts"])
+    tasks = _tasks(corpus, codebook_id, clip_ids, rep, parts)
+    executor = executor or Executor()
+    for batch, codes in executor.map_batches(encode_task, tasks, CLIP_BATCH):
+        staged = _stage(batch, codes, parts)
         _write_batch(
             corpus,
             codebook_id,
             depth,
-            batch,
+            [t.clip_id for t in batch],
             staged,
             string_levels,
             histogram_levels,
@@ -107,23 +116,65 @@ def encode_clips(
     return report
 
 
-def _stage(corpus: Corpus, batch, rep, parts) -> dict:
-    """Per part, an Arrow table (clip_id, frame, vector FLOAT[]) of the batch's features."""
-    cols = {p: [] for p in parts}
-    ids, frames, n = [], [], 0
-    for clip_id, X, col_parts in iter_clip_features(corpus, batch, rep):
-        ids.append(np.full(X.shape[0], clip_id, dtype=object))
-        frames.append(np.arange(1, X.shape[0] + 1, dtype=np.int32))
-        for p in parts:
-            cols[p].append(X[:, part_columns(col_parts, p)])
-        n += X.shape[0]
-    clip_col = pa.array(np.concatenate(ids)).dictionary_encode()
-    frame_col = pa.array(np.concatenate(frames))
-    out = {"_frames": n}
+@dataclass(frozen=True)
+class EncodeTask:
+    """One clip to encode, as a worker needs it: paths and small values, no connection."""
+
+    clip_id: str
+    frames_path: str  # the clip's Parquet file
+    layout: SkeletonLayout
+    representation: str
+    parts: tuple[str, ...]
+    trees: tuple[str, str, str]  # (folder, file, sha256) of the set's trees
+
+
+def encode_task(task: EncodeTask) -> dict[str, np.ndarray]:
+    """part -> (n_frames,) uint32 deepest codes of one clip (a pure function of its task;
+    runs in any worker)."""
+    trees = load_trees(*task.trees)
+    pose = pq.read_table(task.frames_path, columns=["pose"]).column("pose").combine_chunks()
+    frames = pose.flatten().to_numpy(zero_copy_only=False).reshape(len(pose), -1)
+    X, col_parts = features(frames, task.layout, Representation.parse(task.representation))
+    out = {}
+    for p in task.parts:
+        # float32 as the SQL path sees the staged vectors: the same codes bit for bit.
+        V = np.ascontiguousarray(X[:, part_columns(col_parts, p)], dtype=np.float32)
+        out[p] = encode_greedy(trees[p], V).astype(np.uint32)
+    return out
+
+
+def _tasks(corpus: Corpus, codebook_id: str, clip_ids, rep, parts) -> list[EncodeTask]:
+    if not len(clip_ids):
+        return []
+    subjects = clip_subjects(corpus, clip_ids)
+    files = {r[0]: r[1] for r in corpus.q.corpus.clip_files(clip_ids=list(clip_ids))}
+    layouts = Layouts(corpus)
+    trees = export_trees(corpus, codebook_id, parts)
+    return [
+        EncodeTask(
+            c,
+            str(corpus.frames_dir / files[c]),
+            layouts[subjects[c]],
+            str(rep),
+            parts,
+            trees,
+        )
+        for c in clip_ids
+    ]
+
+
+def _stage(batch: list[EncodeTask], codes: list[dict], parts) -> dict:
+    """Per part, an Arrow table (clip_id, frame, code) of the batch's codes."""
+    lengths = [len(c[parts[0]]) for c in codes]
+    clip_col = pa.DictionaryArray.from_arrays(
+        pa.array(np.repeat(np.arange(len(batch), dtype=np.int32), lengths)),
+        pa.array([t.clip_id for t in batch]),
+    )
+    frame_col = pa.array(np.concatenate([np.arange(1, n + 1, dtype=np.int32) for n in lengths]))
+    out = {"_frames": int(sum(lengths))}
     for p in parts:
-        V = np.ascontiguousarray(np.concatenate(cols[p]), dtype=np.float32)
-        vec = pa.FixedSizeListArray.from_arrays(pa.array(V.ravel()), V.shape[1])
-        out[p] = pa.table({"clip_id": clip_col, "frame": frame_col, "vector": vec})
+        code = pa.array(np.concatenate([c[p] for c in codes]), pa.uint32())
+        out[p] = pa.table({"clip_id": clip_col, "frame": frame_col, "code": code})
     return out
 
 
@@ -137,8 +188,8 @@ def _write_batch(
         for part, table in staged.items():
             if part == "_frames":
                 continue
-            with corpus.staged(staged_features=table):
-                q.insert_codes(codebook_id=codebook_id, part=part, level=depth)
+            with corpus.staged(staged_codes=table):
+                q.insert_staged_codes(codebook_id=codebook_id, part=part, level=depth)
         if string_parts:
             q.insert_strings(codebook_id=codebook_id, levels=string_levels, parts=string_parts)
         q.insert_histograms(codebook_id=codebook_id, levels=histogram_levels)

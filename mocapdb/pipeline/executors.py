@@ -62,13 +62,20 @@ class Executor:
         self._cluster = None
 
     def __enter__(self) -> Executor:
-        kind = self.spec.kind
-        if kind == "processes" and self.spec.n_workers > 1:
-            ctx = multiprocessing.get_context("spawn")
-            self._pool = ProcessPoolExecutor(max_workers=self.spec.n_workers, mp_context=ctx)
-        elif kind == "dask":
+        if self.spec.kind == "dask":
             self._client, self._cluster = _dask_client(self.spec)
         return self
+
+    def _processes(self, n_tasks: int) -> ProcessPoolExecutor | None:
+        """The worker pool, started on the first map with work for more than one process
+        (spawning and importing costs about a second a worker: a command with one clip to
+        do, or none, does it here)."""
+        if self.spec.kind != "processes" or self.spec.n_workers < 2:
+            return None
+        if self._pool is None and n_tasks > 1:
+            ctx = multiprocessing.get_context("spawn")
+            self._pool = ProcessPoolExecutor(max_workers=self.spec.n_workers, mp_context=ctx)
+        return self._pool
 
     def __exit__(self, *exc) -> None:
         if self._pool is not None:
@@ -80,7 +87,7 @@ class Executor:
 
     def map(self, fn: Callable, tasks: Iterable) -> Iterator:
         tasks = list(tasks)
-        if self._pool is not None:
+        if self._processes(len(tasks)) is not None:
             # Fewer, larger pickles: a worker takes several clips at a time.
             chunk = max(1, len(tasks) // (4 * self.spec.n_workers))
             yield from self._pool.map(fn, tasks, chunksize=chunk)
@@ -102,7 +109,7 @@ class Executor:
             yield batch, self._gather(fn, batch)
 
     def _gather(self, fn: Callable, tasks: list) -> list:
-        if self._pool is not None:
+        if self._processes(len(tasks)) is not None:
             # Small chunks: the batch ends only when its slowest chunk does.
             chunk = max(1, len(tasks) // (8 * self.spec.n_workers))
             return list(self._pool.map(fn, tasks, chunksize=chunk))

@@ -10,8 +10,8 @@ database access while workers run.
 A new subject's first file defines its bone order. Its files are parsed in parallel, each
 in its own order; resolving the manifests in file order, the driver takes the first good
 one's skeleton and parses again (with that order) the few files whose order differs, so
-the rows are those a serial ingest writes. A clip id met twice in one run waits for the
-next wave, so its second file is judged against what the first one committed.
+the rows are those a serial ingest writes. (A clip id met twice in one run is refused by
+the scan's plan, so the files of a run are independent tasks.)
 """
 
 from __future__ import annotations
@@ -119,31 +119,16 @@ def ingest(
     if errors:
         commit_batch(db, [], [], failures=[(e.path, e.line, e.reason) for e in errors])
         report.failed += [(e.path, e.line, e.reason) for e in errors]
-    run = _Run(db, report, replace, verify, limits, progress)
-    executor = executor or Executor()
-    pending = list(sources)
-    while pending:
-        wave, pending = _one_per_clip(pending)
-        run.wave(wave, executor)
+    _Run(db, report, replace, verify, limits, progress).run(sources, executor or Executor())
     if report.ingested or report.replaced:
         db.refresh_frames_view()
     sweep_orphans(db)
     return report
 
 
-def _one_per_clip(sources: list[ClipSource]):
-    """(the first file of each clip id, the files of ids already taken): a second file of an
-    id is judged against what the first one committed, as a serial run would."""
-    seen, first, later = set(), [], []
-    for src in sources:
-        (later if src.clip_id in seen else first).append(src)
-        seen.add(src.clip_id)
-    return first, later
-
-
 @dataclass
 class _Job:
-    """One file of a wave: its stats, the stored clip of its id, and its task (None: the
+    """One file of the run: its stats, the stored clip of its id, and its task (None: the
     file is unchanged by its stats, or could not be stat'ed)."""
 
     src: ClipSource
@@ -163,7 +148,7 @@ class _Run:
         self.known = {r[0]: _Known(*r[1:]) for r in db.q.ingest.clip_state()}
         self.subjects = {s: Subject(h, tuple(o), f) for s, h, o, f in db.q.ingest.stored_subjects()}
 
-    def wave(self, sources: list[ClipSource], executor: Executor) -> None:
+    def run(self, sources: list[ClipSource], executor: Executor) -> None:
         jobs = [self._job(src) for src in sources]
         for batch in _batches(jobs, BATCH):
             tasks = [j.task for j in batch if j.task is not None]

@@ -105,27 +105,34 @@ def run_job(
         representation,
     )
     rep = JobReport()
-    _ingest(corpus, sources, rep, progress, verify)
-    skip = _invalid_clips(corpus, rep, progress)
-    _train_if_missing(corpus, spec, rep, progress)
-    _fit_string_codebook_if_missing(corpus, spec, rep, progress)
-    _train_ranges_if_missing(corpus, spec, rep, progress)
-    skip |= _other_layouts(corpus, model, rep, progress)
-    usable = [c for c in all_clips(corpus) if c not in skip]
-    enc = encode_clips(corpus, string_codebook(model), usable, only_new=True, histogram_levels=[1])
-    rep.say(f"encode: {enc.clips} clips" if enc.clips else "encode: nothing new", progress)
-    # Segments before labels: a kill between the two leaves the clip unlabelled, so both
-    # steps are redone; and long clips without segments (however they got so) get them.
     with Executor(executor) as workers:
+        _ingest(corpus, sources, rep, progress, verify, workers)
+        skip = _invalid_clips(corpus, rep, progress)
+        _train_if_missing(corpus, spec, rep, progress)
+        _fit_string_codebook_if_missing(corpus, spec, rep, progress)
+        _train_ranges_if_missing(corpus, spec, rep, progress)
+        skip |= _other_layouts(corpus, model, rep, progress)
+        usable = [c for c in all_clips(corpus) if c not in skip]
+        enc = encode_clips(
+            corpus,
+            string_codebook(model),
+            usable,
+            only_new=True,
+            histogram_levels=[1],
+            executor=workers,
+        )
+        rep.say(f"encode: {enc.clips} clips" if enc.clips else "encode: nothing new", progress)
+        # Segments before labels: a kill between the two leaves the clip unlabelled, so both
+        # steps are redone; and long clips without segments (however they got so) get them.
         _segment_long_clips(corpus, model, skip, rep, progress, workers)
-    _label_new_clips(corpus, model, skip, rep, progress)
+        _label_new_clips(corpus, model, skip, rep, progress, workers)
     _refresh_retrieval(corpus, model, enc.clips > 0, rep, progress)
     rep.seconds = time.perf_counter() - t0
     return rep
 
 
-def _ingest(corpus: Corpus, sources, rep: JobReport, progress, verify=False) -> None:
-    r = ingest(corpus, sources, verify=verify)
+def _ingest(corpus: Corpus, sources, rep: JobReport, progress, verify=False, workers=None):
+    r = ingest(corpus, sources, verify=verify, executor=workers)
     rep.ingest_ok = r.ok
     for path, line, message in r.failed:
         rep.say(f"failed: {path}{f':{line}' if line else ''}: {message}", progress)
@@ -235,12 +242,12 @@ def _segment_long_clips(corpus: Corpus, model: str, skip, rep: JobReport, progre
         )
 
 
-def _label_new_clips(corpus: Corpus, model: str, skip, rep: JobReport, progress) -> None:
+def _label_new_clips(corpus: Corpus, model: str, skip, rep: JobReport, progress, workers=None):
     todo = [c for c in corpus.q.models.unlabelled_clips(model=model) if c not in skip]
     if not todo:
         rep.say("label: nothing new", progress)
         return
-    lr = label_clips(corpus, model, todo)
+    lr = label_clips(corpus, model, todo, executor=workers)
     counts = ", ".join(f"{k} {v}" for k, v in lr.counts.items())
     rep.say(f"label: {lr.n_clips} clips ({counts})", progress)
 

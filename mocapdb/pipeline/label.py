@@ -9,17 +9,27 @@ right, and ``novelty`` the score the decision compared with the model's
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.parquet as pq
 
+from mocapdb import artifacts
 from mocapdb.corpus import Corpus
 from mocapdb.errors import ModelError
+from mocapdb.kernels.features import Representation, SkeletonLayout, features
 from mocapdb.models.registry import method as method_of
-from mocapdb.pipeline.dataset import load_dataset
-from mocapdb.pipeline.frames import all_clips
-from mocapdb.pipeline.train import load_model
+from mocapdb.pipeline.dataset import Dataset
+from mocapdb.pipeline.executors import Executor
+from mocapdb.pipeline.frames import Layouts, all_clips, clip_subjects
+from mocapdb.pipeline.train import model_row
+
+# Clips per task: a fixed size whatever the executor, so every executor predicts the same
+# groups of clips (and so the same bits); several tasks per commit keep workers busy.
+CHUNK = 16
 
 
 @dataclass(frozen=True)
@@ -29,10 +39,59 @@ class LabelResult:
     counts: dict[str, int]
 
 
-def label_clips(corpus: Corpus, model: str, clip_ids=None, *, batch: int = 128) -> LabelResult:
+@dataclass(frozen=True)
+class LabelTask:
+    """A few clips to label, as a worker needs them: paths and small values, no connection."""
+
+    clip_ids: tuple[str, ...]
+    subjects: tuple[str, ...]
+    frames_paths: tuple[str, ...]  # each clip's Parquet file
+    layouts: tuple[SkeletonLayout, ...]
+    representations: tuple[str, ...]
+    method: str
+    model: tuple[str, str, str, str]  # (models folder, artefact file, sha256, model name)
+
+
+def label_task(task: LabelTask) -> tuple[pa.Table, pa.Table, list[str]]:
+    """(score rows, prediction rows, decided labels) of a few clips: features, then the
+    stored model's prediction (a pure function of its task; runs in any worker)."""
+    est = _artefact(*task.model)
+    kind = method_of(task.method)
+    reps = [Representation.parse(r) for r in task.representations]
+    feats = {str(r): [] for r in reps}
+    parts = {}
+    for path, layout in zip(task.frames_paths, task.layouts, strict=True):
+        pose = pq.read_table(path, columns=["pose"]).column("pose").combine_chunks()
+        frames = pose.flatten().to_numpy(zero_copy_only=False).reshape(len(pose), -1)
+        for r in reps:
+            X, p = features(frames, layout, r)
+            feats[str(r)].append(X)
+            parts.setdefault(str(r), p)
+    ids = np.array(task.clip_ids)
+    ds = Dataset(ids, np.array(task.subjects), np.array([""] * len(ids)), feats, parts)
+    p = kind.predict(est, ds)
+    classes = [str(c) for c in est.classes_]
+    return _score_rows(ids, classes, p.scores), _prediction_rows(ids, p), [str(v) for v in p.labels]
+
+
+@functools.lru_cache(maxsize=4)
+def _artefact(folder: str, file_name: str, sha256: str, model: str | None = None):
+    # Loaded once per worker process, checked by its sha256 like every load.
+    return artifacts.load(Path(folder), file_name, sha256, model=model)
+
+
+def label_clips(
+    corpus: Corpus,
+    model: str,
+    clip_ids=None,
+    *,
+    batch: int = 128,
+    executor: Executor | None = None,
+) -> LabelResult:
     """Predict every clip (default: all clips of the corpus) and store scores and predictions,
-    one transaction per ``batch`` clips."""
-    row, est = load_model(corpus, model)
+    one transaction per ``batch`` clips. Clips are labelled on ``executor`` (default: in
+    this process), ``CHUNK`` clips per task; the rows are the same on any."""
+    row = model_row(corpus, model)
     kind = method_of(row["method"])
     if not kind.labels_clips:
         base = model.removesuffix(":ranges")
@@ -40,24 +99,50 @@ def label_clips(corpus: Corpus, model: str, clip_ids=None, *, batch: int = 128) 
             f"model {model!r} is the range classifier the segmenter uses beside {base!r}; "
             f"label clips with {base!r}"
         )
+    artefact = (str(corpus.models_dir), row["artifact_file"], row["artifact_sha256"], model)
+    _artefact(*artefact)  # a bad artefact fails here, once, before any task is sent
     if clip_ids is None:
         clip_ids = all_clips(corpus)
-    classes = [str(c) for c in est.classes_]
+    tasks = _tasks(corpus, list(clip_ids), row, artefact)
+    executor = executor or Executor()
     counts: dict[str, int] = {}
-    for i in range(0, len(clip_ids), batch):
-        ds = load_dataset(corpus, row["representations"], clip_ids=list(clip_ids[i : i + batch]))
-        p = kind.predict(est, ds)
+    for _, results in executor.map_batches(label_task, tasks, max(1, batch // CHUNK)):
         with (
             corpus.staged(
-                staged_scores=_score_rows(ds.clip_ids, classes, p.scores),
-                staged_predictions=_prediction_rows(ds.clip_ids, p),
+                staged_scores=pa.concat_tables([r[0] for r in results]),
+                staged_predictions=pa.concat_tables([r[1] for r in results]),
             ),
             corpus.transaction(),
         ):
             corpus.q.models.replace_labels(model=model)
-        for v in p.labels:
-            counts[str(v)] = counts.get(str(v), 0) + 1
+        for r in results:
+            for v in r[2]:
+                counts[v] = counts.get(v, 0) + 1
     return LabelResult(model, len(clip_ids), dict(sorted(counts.items())))
+
+
+def _tasks(corpus: Corpus, clip_ids: list[str], row: dict, artefact) -> list[LabelTask]:
+    if not clip_ids:
+        return []
+    subjects = clip_subjects(corpus, clip_ids)
+    files = {r[0]: r[1] for r in corpus.q.corpus.clip_files(clip_ids=clip_ids)}
+    layouts = Layouts(corpus)
+    reps = tuple(row["representations"])
+    tasks = []
+    for i in range(0, len(clip_ids), CHUNK):
+        chunk = clip_ids[i : i + CHUNK]
+        tasks.append(
+            LabelTask(
+                tuple(chunk),
+                tuple(subjects[c] for c in chunk),
+                tuple(str(corpus.frames_dir / files[c]) for c in chunk),
+                tuple(layouts[subjects[c]] for c in chunk),
+                reps,
+                row["method"],
+                artefact,
+            )
+        )
+    return tasks
 
 
 def _score_rows(clip_ids: np.ndarray, classes: list[str], scores: dict) -> pa.Table:
