@@ -65,3 +65,8 @@ SELECT DISTINCT clip_id FROM frame_codes WHERE codebook_id = $codebook_id;
 -- Deepest greedy codes computed by the encode tasks (the tsvq_encode kernel, in workers).
 INSERT INTO frame_codes
 SELECT clip_id, frame, $codebook_id, $part, $level, code FROM staged_codes;
+
+-- name: insert_staged_strings -> write
+-- Motion strings computed by the encode tasks (the runs insert_strings derives in SQL).
+INSERT INTO motion_strings
+SELECT clip_id, $codebook_id, part, level, symbols, run_starts, run_lengths FROM staged_strings;

@@ -223,22 +223,25 @@ def test_encode_and_label_give_the_same_rows_on_every_executor(labelled_db, exec
         con.close()
 
 
-def test_codes_from_workers_equal_the_tsvq_encode_sql_function(labelled_db):
-    """The tasks encode with the kernel; the SQL function over the same vectors agrees."""
+def test_codes_and_strings_from_workers_equal_the_sql_path(labelled_db):
+    """The tasks encode with the kernel and collapse runs in numpy; the tsvq_encode SQL
+    function over the same vectors, and the insert_strings SQL over the same codes, agree."""
+    import pyarrow as pa
+
+    from mocapdb.kernels.features import Representation
+    from mocapdb.pipeline.codebooks import codebook_set, part_columns
+    from mocapdb.pipeline.frames import iter_clip_features
+
     con = mocapdb.connect(labelled_db)
     try:
         codebook = con.execute(
             "SELECT codebook_id FROM codebook_sets WHERE codebook_id LIKE 'm:%' ORDER BY 1"
         ).fetchall()[0][0]
-        clip = "02_01"
-        encode_clips(con, codebook, [clip])
-        from mocapdb.kernels.features import Representation
-        from mocapdb.pipeline.codebooks import codebook_set, part_columns
-        from mocapdb.pipeline.frames import iter_clip_features
-
+        clips = ["02_01", "131_02"]
         cb = codebook_set(con, codebook)
+        encode_clips(con, codebook, clips, string_parts=cb["parts"], histogram_levels=[2])
         rep = Representation.parse(cb["representation"])
-        _, X, col_parts = next(iter_clip_features(con, [clip], rep))
+        _, X, col_parts = next(iter_clip_features(con, clips[:1], rep))
         for part in cb["parts"]:
             V = X[:, part_columns(col_parts, part)].astype("float32").tolist()
             want = con.execute(
@@ -248,8 +251,17 @@ def test_codes_from_workers_equal_the_tsvq_encode_sql_function(labelled_db):
             got = con.execute(
                 "SELECT code FROM frame_codes WHERE codebook_id = ? AND part = ? "
                 "AND clip_id = ? ORDER BY frame",
-                [codebook, part, clip],
+                [codebook, part, clips[0]],
             ).fetchall()
             assert got == want, part
+        strings = "SELECT * FROM motion_strings WHERE codebook_id = ? ORDER BY ALL"
+        from_tasks = con.execute(strings, [codebook]).fetchall()
+        assert len(from_tasks) == 2 * len(cb["parts"]) * cb["depth"]
+        ids = pa.table({"clip_id": clips})
+        with con.staged(staged_clip_ids=ids), con.transaction():
+            con.execute("DELETE FROM motion_strings WHERE codebook_id = ?", [codebook])
+            levels = list(range(1, cb["depth"] + 1))
+            con.q.encode.insert_strings(codebook_id=codebook, levels=levels, parts=cb["parts"])
+        assert con.execute(strings, [codebook]).fetchall() == from_tasks
     finally:
         con.close()

@@ -1,12 +1,12 @@
 """Encoding clips with a stored codebook set: frame_codes, motion_strings, pose_histograms.
 
-Each clip is an :class:`EncodeTask` (its Parquet file, skeleton layout, representation and
-the set's trees as a file, by path and sha256) run by :func:`encode_task` on any executor:
-features in numpy, then each part's deepest greedy code, the same kernel (and so the same
-codes) as the ``tsvq_encode`` SQL function. The driver stages a batch's codes and derives
-run lengths and histograms in SQL (window functions, GROUP BY) over the one stored deep
-code. Each batch of clips is replaced in one transaction, so a killed encode leaves every
-clip either encoded as before or encoded anew.
+Each clip is an :class:`~mocapdb.pipeline.encode_tasks.EncodeTask` (its Parquet file,
+skeleton layout, representation and the set's trees as a file, by path and sha256) run by
+:func:`~mocapdb.pipeline.encode_tasks.encode_task` on any executor: each part's deepest
+greedy code (the kernel of the ``tsvq_encode`` SQL function, so the same codes) and the
+motion strings. The driver stages a batch's codes and strings and derives the histograms in
+SQL (GROUP BY) over the one stored deep code. Each batch of clips is replaced in one
+transaction, so a killed encode leaves every clip either encoded as before or encoded anew.
 """
 
 from __future__ import annotations
@@ -16,16 +16,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.parquet as pq
 
 from mocapdb.corpus import Corpus
 from mocapdb.errors import CodebookError
-from mocapdb.kernels.features import Representation, SkeletonLayout, features
-from mocapdb.kernels.tsvq import encode_greedy
-from mocapdb.pipeline.codebooks import codebook_set, part_columns
+from mocapdb.kernels.features import Representation
+from mocapdb.pipeline.codebooks import codebook_set
+from mocapdb.pipeline.encode_tasks import Encoded, EncodeTask, encode_task
 from mocapdb.pipeline.executors import Executor
 from mocapdb.pipeline.frames import Layouts, all_clips, clip_subjects
-from mocapdb.pipeline.tree_files import export_trees, load_trees
+from mocapdb.pipeline.tree_files import export_trees
 
 # Clips encoded per transaction: bounds memory, and what a killed encode redoes.
 CLIP_BATCH = 64
@@ -94,56 +93,21 @@ def encode_clips(
     )
     t0 = time.perf_counter()
     parts = tuple(cb["parts"])
-    tasks = _tasks(corpus, codebook_id, clip_ids, rep, parts)
+    strings = (tuple(p for p in string_parts if p in parts), tuple(string_levels))
+    tasks = _tasks(corpus, codebook_id, clip_ids, rep, parts, depth, strings)
     executor = executor or Executor()
-    for batch, codes in executor.map_batches(encode_task, tasks, CLIP_BATCH):
-        staged = _stage(batch, codes, parts)
-        _write_batch(
-            corpus,
-            codebook_id,
-            depth,
-            [t.clip_id for t in batch],
-            staged,
-            string_levels,
-            histogram_levels,
-            [p for p in string_parts if p in parts],
-        )
+    for batch, encoded in executor.map_batches(encode_task, tasks, CLIP_BATCH):
+        ids = [t.clip_id for t in batch]
+        _write_batch(corpus, codebook_id, depth, ids, encoded, parts, histogram_levels)
         report.clips += len(batch)
-        report.frames += staged["_frames"]
+        report.frames += sum(e.n_frames for e in encoded)
         if progress:
             progress(len(batch))
     report.seconds = time.perf_counter() - t0
     return report
 
 
-@dataclass(frozen=True)
-class EncodeTask:
-    """One clip to encode, as a worker needs it: paths and small values, no connection."""
-
-    clip_id: str
-    frames_path: str  # the clip's Parquet file
-    layout: SkeletonLayout
-    representation: str
-    parts: tuple[str, ...]
-    trees: tuple[str, str, str]  # (folder, file, sha256) of the set's trees
-
-
-def encode_task(task: EncodeTask) -> dict[str, np.ndarray]:
-    """part -> (n_frames,) uint32 deepest codes of one clip (a pure function of its task;
-    runs in any worker)."""
-    trees = load_trees(*task.trees)
-    pose = pq.read_table(task.frames_path, columns=["pose"]).column("pose").combine_chunks()
-    frames = pose.flatten().to_numpy(zero_copy_only=False).reshape(len(pose), -1)
-    X, col_parts = features(frames, task.layout, Representation.parse(task.representation))
-    out = {}
-    for p in task.parts:
-        # float32 as the SQL path sees the staged vectors: the same codes bit for bit.
-        V = np.ascontiguousarray(X[:, part_columns(col_parts, p)], dtype=np.float32)
-        out[p] = encode_greedy(trees[p], V).astype(np.uint32)
-    return out
-
-
-def _tasks(corpus: Corpus, codebook_id: str, clip_ids, rep, parts) -> list[EncodeTask]:
+def _tasks(corpus: Corpus, codebook_id, clip_ids, rep, parts, depth, strings) -> list[EncodeTask]:
     if not len(clip_ids):
         return []
     subjects = clip_subjects(corpus, clip_ids)
@@ -158,38 +122,60 @@ def _tasks(corpus: Corpus, codebook_id: str, clip_ids, rep, parts) -> list[Encod
             str(rep),
             parts,
             trees,
+            depth,
+            *strings,
         )
         for c in clip_ids
     ]
 
 
-def _stage(batch: list[EncodeTask], codes: list[dict], parts) -> dict:
-    """Per part, an Arrow table (clip_id, frame, code) of the batch's codes."""
-    lengths = [len(c[parts[0]]) for c in codes]
+def _codes_table(ids: list[str], encoded: list[Encoded], part: str) -> pa.Table:
+    """(clip_id, frame, code) of one part's codes of a batch."""
+    lengths = [e.n_frames for e in encoded]
     clip_col = pa.DictionaryArray.from_arrays(
-        pa.array(np.repeat(np.arange(len(batch), dtype=np.int32), lengths)),
-        pa.array([t.clip_id for t in batch]),
+        pa.array(np.repeat(np.arange(len(ids), dtype=np.int32), lengths)), pa.array(ids)
     )
-    frame_col = pa.array(np.concatenate([np.arange(1, n + 1, dtype=np.int32) for n in lengths]))
-    out = {"_frames": int(sum(lengths))}
-    for p in parts:
-        code = pa.array(np.concatenate([c[p] for c in codes]), pa.uint32())
-        out[p] = pa.table({"clip_id": clip_col, "frame": frame_col, "code": code})
-    return out
+    frames = np.concatenate([np.arange(1, n + 1, dtype=np.int32) for n in lengths])
+    code = np.concatenate([e.codes[part] for e in encoded])
+    return pa.table({"clip_id": clip_col, "frame": frames, "code": pa.array(code, pa.uint32())})
 
 
-def _write_batch(
-    corpus: Corpus, codebook_id, depth, batch, staged, string_levels, histogram_levels, string_parts
-):
-    ids = pa.table({"clip_id": pa.array(batch)})
+def _strings_table(ids: list[str], encoded: list[Encoded]) -> pa.Table:
+    """(clip_id, part, level, symbols, run_starts, run_lengths) of a batch's strings."""
+    keys, cols = [], ([], [], [])
+    for clip_id, e in zip(ids, encoded, strict=True):
+        for (part, level), runs in e.strings.items():
+            keys.append((clip_id, part, level))
+            for col, values in zip(cols, runs, strict=True):
+                col.append(values)
+    offsets = pa.array(np.concatenate(([0], np.cumsum([len(v) for v in cols[0]]))), pa.int32())
+
+    def lists(values, kind):
+        flat = np.concatenate(values) if values else np.empty(0)
+        return pa.ListArray.from_arrays(offsets, pa.array(flat, kind))
+
+    return pa.table(
+        {
+            "clip_id": [k[0] for k in keys],
+            "part": [k[1] for k in keys],
+            "level": pa.array([k[2] for k in keys], pa.int32()),
+            "symbols": lists(cols[0], pa.uint32()),
+            "run_starts": lists(cols[1], pa.int32()),
+            "run_lengths": lists(cols[2], pa.int32()),
+        }
+    )
+
+
+def _write_batch(corpus: Corpus, codebook_id, depth, ids, encoded, parts, histogram_levels):
     q = corpus.q.encode
-    with corpus.staged(staged_clip_ids=ids), corpus.transaction():
+    staged = {"staged_clip_ids": pa.table({"clip_id": pa.array(ids)})}
+    if any(e.strings for e in encoded):
+        staged["staged_strings"] = _strings_table(ids, encoded)
+    with corpus.staged(**staged), corpus.transaction():
         q.delete_codes(codebook_id=codebook_id)
-        for part, table in staged.items():
-            if part == "_frames":
-                continue
-            with corpus.staged(staged_codes=table):
+        for part in parts:
+            with corpus.staged(staged_codes=_codes_table(ids, encoded, part)):
                 q.insert_staged_codes(codebook_id=codebook_id, part=part, level=depth)
-        if string_parts:
-            q.insert_strings(codebook_id=codebook_id, levels=string_levels, parts=string_parts)
+        if "staged_strings" in staged:
+            q.insert_staged_strings(codebook_id=codebook_id)
         q.insert_histograms(codebook_id=codebook_id, levels=histogram_levels)
