@@ -26,6 +26,7 @@ from pathlib import Path
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
+import psutil  # noqa: E402 (a dependency of dask.distributed)
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import environment  # noqa: E402
@@ -123,6 +124,20 @@ def run_step(step, ex, ref, clips, data, folder):
     return seconds, rows
 
 
+def cpu_seconds() -> tuple[float, float]:
+    """(this process's CPU seconds, those of its live descendants: pool or cluster workers)."""
+    me = psutil.Process()
+    workers = 0.0
+    for child in me.children(recursive=True):
+        try:
+            t = child.cpu_times()
+            workers += t.user + t.system
+        except psutil.NoSuchProcess:
+            pass
+    t = me.cpu_times()
+    return t.user + t.system, workers
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--data", default=str(ROOT.parent / "shared" / "data"))
@@ -140,6 +155,7 @@ def main():
     }
     times = {(s, n): [] for s in [*steps, "start-up"] for n in specs}
     same = {(s, n): True for s in steps for n in specs}
+    cpu = {(s, n): [] for s in steps for n in specs}
     reference = {}
     with tempfile.TemporaryDirectory(prefix="seam-bench-") as tmp:
         tmp = Path(tmp)
@@ -157,8 +173,11 @@ def main():
                     for step in steps:
                         folder = tmp / f"{rep}-{name.split()[0]}"
                         folder.mkdir(exist_ok=True)
+                        c0 = cpu_seconds()
                         seconds, rows = run_step(step, ex, ref, clips[step], data, folder)
+                        c1 = cpu_seconds()
                         times[step, name].append(seconds)
+                        cpu[step, name].append((c1[0] - c0[0], c1[1] - c0[1]))
                         reference.setdefault(step, rows)
                         same[step, name] &= rows == reference[step]
                         print(f"rep {rep} {name} {step}: {seconds:.1f} s", file=sys.stderr)
@@ -170,6 +189,9 @@ def main():
         base = float(np.median(times[step, "serial"]))
         for name in specs:
             med = float(np.median(times[step, name]))
+            used = cpu.get((step, name)) or [(0.0, 0.0)]
+            driver = float(np.median([u[0] for u in used]))
+            workers = float(np.median([u[1] for u in used]))
             rows.append(
                 {
                     "step": step,
@@ -179,16 +201,24 @@ def main():
                     "frames": frames.get(step),
                     "speedup": base / med if med else None,
                     "same_rows": same.get((step, name)),
+                    # CPU seconds, load-independent: the driver's is the serial share
+                    # (planning, commits); the workers' the parallel one.
+                    "driver_cpu_s": driver,
+                    "workers_cpu_s": workers,
                 }
             )
     print(f"\nMedian of {args.reps} repetitions, executors interleaved; {os.cpu_count()} cores")
-    print(f"{'step':9s} {'executor':26s} {'s':>7s} {'frames/s':>10s} {'speed-up':>9s} same rows")
+    print(f"load average at the end: {os.getloadavg()}")
+    print(
+        f"{'step':9s} {'executor':26s} {'s':>7s} {'frames/s':>10s} {'speed-up':>9s} "
+        f"{'driver cpu':>10s} {'worker cpu':>10s} same rows"
+    )
     for r in rows:
         fps = f"{r['frames'] / r['seconds']:10,.0f}" if r["frames"] else " " * 10
         same_rows = "" if r["same_rows"] is None else str(r["same_rows"])
         print(
             f"{r['step']:9s} {r['executor']:26s} {r['seconds']:7.2f} {fps} "
-            f"{r['speedup']:8.2f}x {same_rows}"
+            f"{r['speedup']:8.2f}x {r['driver_cpu_s']:10.2f} {r['workers_cpu_s']:10.2f} {same_rows}"
         )
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -265,3 +265,36 @@ def test_codes_and_strings_from_workers_equal_the_sql_path(labelled_db):
         assert con.execute(strings, [codebook]).fetchall() == from_tasks
     finally:
         con.close()
+
+
+@pytest.mark.parametrize("command", ["ingest", "encode", "label"])
+def test_the_commands_check_their_executor_flags(tmp_path, command):
+    from click.testing import CliRunner
+
+    from mocapdb.cli import main
+
+    args = {
+        "ingest": ["ingest", str(tmp_path)],
+        "encode": ["encode", "--codebook", "c"],
+        "label": ["label", "--model", "m"],
+    }[command]
+    db = ["--db", str(tmp_path / "x.duckdb")]
+    r = CliRunner().invoke(main, [*args, *db, "--executor", "threads"])
+    assert r.exit_code == 2 and "'threads' is not one of" in r.output, r.output
+    r = CliRunner().invoke(main, [*args, *db, "--workers", "0"])
+    assert r.exit_code == 2 and "x>=1" in r.output, r.output
+
+
+def test_ingest_from_the_command_line_on_two_processes(tmp_path):
+    from click.testing import CliRunner
+
+    from mocapdb.cli import main
+
+    for i in range(1, 4):
+        write_clip(tmp_path / "data", f"05_0{i}", n_frames=4, seed=i)
+    db = str(tmp_path / "m.duckdb")
+    args = ["ingest", str(tmp_path / "data"), "--db", db, "--workers", "2", "-q"]
+    r = CliRunner().invoke(main, args)
+    assert r.exit_code == 0 and "ingested 3," in r.output, r.output
+    r = CliRunner().invoke(main, args)
+    assert r.exit_code == 0 and "unchanged 3," in r.output, r.output

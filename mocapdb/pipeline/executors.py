@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import threading
+import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -74,8 +76,18 @@ class Executor:
             return None
         if self._pool is None and n_tasks > 1:
             ctx = multiprocessing.get_context("spawn")
-            self._pool = ProcessPoolExecutor(max_workers=self.spec.n_workers, mp_context=ctx)
+            self._pool = ProcessPoolExecutor(
+                max_workers=self.spec.n_workers,
+                mp_context=ctx,
+                initializer=_exit_with_driver,
+                initargs=(os.getpid(),),
+            )
         return self._pool
+
+    def gather(self, fn: Callable, tasks: Iterable) -> list:
+        """Every result of ``fn`` over ``tasks``, in task order, once all are done."""
+        tasks = list(tasks)
+        return self._gather(fn, tasks) if tasks else []
 
     def __exit__(self, *exc) -> None:
         if self._pool is not None:
@@ -116,6 +128,18 @@ class Executor:
         if self._client is not None:
             return self._client.gather(self._client.map(fn, tasks, pure=False))
         return [fn(t) for t in tasks]
+
+
+def _exit_with_driver(driver_pid: int) -> None:
+    """In each worker: exit when the driver is gone. A killed driver (kill -9) cannot shut
+    its pool down, and a pool worker waits on its queue for ever: an orphan per core."""
+
+    def watch():
+        while os.getppid() == driver_pid:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True, name="exit-with-driver").start()
 
 
 def _dask_client(spec: ExecutorSpec):

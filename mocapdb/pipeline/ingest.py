@@ -152,15 +152,14 @@ class _Run:
         jobs = [self._job(src) for src in sources]
         for batch in _batches(jobs, BATCH):
             tasks = [j.task for j in batch if j.task is not None]
-            results = next(executor.map_batches(parse_file, tasks, len(tasks)))[1] if tasks else []
-            by_job = iter(results)
+            by_job = iter(executor.gather(parse_file, tasks))
             out, redo = _Out(), []
             for job in batch:
                 res = next(by_job) if job.task is not None else None
                 self._resolve(job, res, out, redo)
             if redo:
-                again = next(executor.map_batches(parse_file, [j.task for j in redo], len(redo)))
-                for job, res in zip(redo, again[1], strict=True):
+                again = executor.gather(parse_file, [j.task for j in redo])
+                for job, res in zip(redo, again, strict=True):
                     self._resolve(job, res, out, None)
             self._commit(out)
             if self.progress is not None:
