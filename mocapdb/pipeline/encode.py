@@ -1,10 +1,12 @@
 """Encoding clips with a stored codebook set: frame_codes, motion_strings, pose_histograms.
 
-Features are computed per clip in numpy (a pure function of the frames and the skeleton);
-the codes come from the ``tsvq_encode`` SQL function over the staged feature vectors; run
-lengths and histograms are SQL (window functions, GROUP BY) over the one stored deep code.
-Each batch of clips is replaced in one transaction, so a killed encode leaves every clip
-either encoded as before or encoded anew.
+Each clip is an :class:`~mocapdb.pipeline.encode_tasks.EncodeTask` (its Parquet file,
+skeleton layout, representation and the set's trees as a file, by path and sha256) run by
+:func:`~mocapdb.pipeline.encode_tasks.encode_task` on any executor: each part's deepest
+greedy code (the kernel of the ``tsvq_encode`` SQL function, so the same codes) and the
+motion strings. The driver stages a batch's codes and strings and derives the histograms in
+SQL (GROUP BY) over the one stored deep code. Each batch of clips is replaced in one
+transaction, so a killed encode leaves every clip either encoded as before or encoded anew.
 """
 
 from __future__ import annotations
@@ -18,8 +20,11 @@ import pyarrow as pa
 from mocapdb.corpus import Corpus
 from mocapdb.errors import CodebookError
 from mocapdb.kernels.features import Representation
-from mocapdb.pipeline.codebooks import codebook_set, part_columns
-from mocapdb.pipeline.frames import all_clips, iter_clip_features
+from mocapdb.pipeline.codebooks import codebook_set
+from mocapdb.pipeline.encode_tasks import Encoded, EncodeTask, encode_task
+from mocapdb.pipeline.executors import Executor
+from mocapdb.pipeline.frames import Layouts, all_clips, clip_subjects
+from mocapdb.pipeline.tree_files import export_trees
 
 # Clips encoded per transaction: bounds memory, and what a killed encode redoes.
 CLIP_BATCH = 64
@@ -58,13 +63,15 @@ def encode_clips(
     string_parts=("full",),
     only_new: bool = False,
     progress=None,
+    executor: Executor | None = None,
 ) -> EncodeReport:
     """Encode clips (default: every clip) with a stored codebook set.
 
     ``string_levels`` defaults to every level of the set, ``histogram_levels`` to
     1..min(depth, 8); motion strings are built for ``string_parts`` (the paper uses the
     full-body codebook). ``only_new`` skips clips that already have codes of this set.
-    ``progress`` is called with the number of clips done after each batch.
+    ``progress`` is called with the number of clips done after each batch. Clips are encoded
+    on ``executor`` (default: in this process); the rows are the same on any.
     """
     cb = codebook_set(corpus, codebook_id)
     rep = Representation.parse(cb["representation"])
@@ -85,61 +92,92 @@ def encode_clips(
         codebook_id, string_levels=string_levels, histogram_levels=histogram_levels
     )
     t0 = time.perf_counter()
-    parts = [p for p in cb["parts"]]
-    for i in range(0, len(clip_ids), CLIP_BATCH):
-        batch = clip_ids[i : i + CLIP_BATCH]
-        staged = _stage(corpus, batch, rep, parts)
-        _write_batch(
-            corpus,
-            codebook_id,
-            depth,
-            batch,
-            staged,
-            string_levels,
-            histogram_levels,
-            [p for p in string_parts if p in parts],
-        )
-        corpus.release()  # between batches, readers may open the file
+    parts = tuple(cb["parts"])
+    strings = (tuple(p for p in string_parts if p in parts), tuple(string_levels))
+    tasks = _tasks(corpus, codebook_id, clip_ids, rep, parts, depth, strings)
+    executor = executor or Executor()
+    corpus.release()  # workers read Parquet files and the tree file: readers may get in
+    for batch, encoded in executor.map_batches(encode_task, tasks, CLIP_BATCH):
+        ids = [t.clip_id for t in batch]
+        _write_batch(corpus, codebook_id, depth, ids, encoded, parts, histogram_levels)
+        corpus.release()  # readers may open the file while the next batch is encoded
         report.clips += len(batch)
-        report.frames += staged["_frames"]
+        report.frames += sum(e.n_frames for e in encoded)
         if progress:
             progress(len(batch))
     report.seconds = time.perf_counter() - t0
     return report
 
 
-def _stage(corpus: Corpus, batch, rep, parts) -> dict:
-    """Per part, an Arrow table (clip_id, frame, vector FLOAT[]) of the batch's features."""
-    cols = {p: [] for p in parts}
-    ids, frames, n = [], [], 0
-    for clip_id, X, col_parts in iter_clip_features(corpus, batch, rep):
-        ids.append(np.full(X.shape[0], clip_id, dtype=object))
-        frames.append(np.arange(1, X.shape[0] + 1, dtype=np.int32))
-        for p in parts:
-            cols[p].append(X[:, part_columns(col_parts, p)])
-        n += X.shape[0]
-    clip_col = pa.array(np.concatenate(ids)).dictionary_encode()
-    frame_col = pa.array(np.concatenate(frames))
-    out = {"_frames": n}
-    for p in parts:
-        V = np.ascontiguousarray(np.concatenate(cols[p]), dtype=np.float32)
-        vec = pa.FixedSizeListArray.from_arrays(pa.array(V.ravel()), V.shape[1])
-        out[p] = pa.table({"clip_id": clip_col, "frame": frame_col, "vector": vec})
-    return out
+def _tasks(corpus: Corpus, codebook_id, clip_ids, rep, parts, depth, strings) -> list[EncodeTask]:
+    if not len(clip_ids):
+        return []
+    subjects = clip_subjects(corpus, clip_ids)
+    files = {r[0]: r[1] for r in corpus.q.corpus.clip_files(clip_ids=list(clip_ids))}
+    layouts = Layouts(corpus)
+    trees = export_trees(corpus, codebook_id, parts)
+    return [
+        EncodeTask(
+            c,
+            str(corpus.frames_dir / files[c]),
+            layouts[subjects[c]],
+            str(rep),
+            parts,
+            trees,
+            depth,
+            *strings,
+        )
+        for c in clip_ids
+    ]
 
 
-def _write_batch(
-    corpus: Corpus, codebook_id, depth, batch, staged, string_levels, histogram_levels, string_parts
-):
-    ids = pa.table({"clip_id": pa.array(batch)})
+def _codes_table(ids: list[str], encoded: list[Encoded], part: str) -> pa.Table:
+    """(clip_id, frame, code) of one part's codes of a batch."""
+    lengths = [e.n_frames for e in encoded]
+    clip_col = pa.DictionaryArray.from_arrays(
+        pa.array(np.repeat(np.arange(len(ids), dtype=np.int32), lengths)), pa.array(ids)
+    )
+    frames = np.concatenate([np.arange(1, n + 1, dtype=np.int32) for n in lengths])
+    code = np.concatenate([e.codes[part] for e in encoded])
+    return pa.table({"clip_id": clip_col, "frame": frames, "code": pa.array(code, pa.uint32())})
+
+
+def _strings_table(ids: list[str], encoded: list[Encoded]) -> pa.Table:
+    """(clip_id, part, level, symbols, run_starts, run_lengths) of a batch's strings."""
+    keys, cols = [], ([], [], [])
+    for clip_id, e in zip(ids, encoded, strict=True):
+        for (part, level), runs in e.strings.items():
+            keys.append((clip_id, part, level))
+            for col, values in zip(cols, runs, strict=True):
+                col.append(values)
+    offsets = pa.array(np.concatenate(([0], np.cumsum([len(v) for v in cols[0]]))), pa.int32())
+
+    def lists(values, kind):
+        flat = np.concatenate(values) if values else np.empty(0)
+        return pa.ListArray.from_arrays(offsets, pa.array(flat, kind))
+
+    return pa.table(
+        {
+            "clip_id": [k[0] for k in keys],
+            "part": [k[1] for k in keys],
+            "level": pa.array([k[2] for k in keys], pa.int32()),
+            "symbols": lists(cols[0], pa.uint32()),
+            "run_starts": lists(cols[1], pa.int32()),
+            "run_lengths": lists(cols[2], pa.int32()),
+        }
+    )
+
+
+def _write_batch(corpus: Corpus, codebook_id, depth, ids, encoded, parts, histogram_levels):
     q = corpus.q.encode
-    with corpus.staged(staged_clip_ids=ids), corpus.transaction():
+    staged = {"staged_clip_ids": pa.table({"clip_id": pa.array(ids)})}
+    if any(e.strings for e in encoded):
+        staged["staged_strings"] = _strings_table(ids, encoded)
+    with corpus.staged(**staged), corpus.transaction():
         q.delete_codes(codebook_id=codebook_id)
-        for part, table in staged.items():
-            if part == "_frames":
-                continue
-            with corpus.staged(staged_features=table):
-                q.insert_codes(codebook_id=codebook_id, part=part, level=depth)
-        if string_parts:
-            q.insert_strings(codebook_id=codebook_id, levels=string_levels, parts=string_parts)
+        for part in parts:
+            with corpus.staged(staged_codes=_codes_table(ids, encoded, part)):
+                q.insert_staged_codes(codebook_id=codebook_id, part=part, level=depth)
+        if "staged_strings" in staged:
+            q.insert_staged_strings(codebook_id=codebook_id)
         q.insert_histograms(codebook_id=codebook_id, levels=histogram_levels)

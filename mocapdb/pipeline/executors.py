@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import threading
+import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -63,13 +65,30 @@ class Executor:
         self._cluster = None
 
     def __enter__(self) -> Executor:
-        kind = self.spec.kind
-        if kind == "processes" and self.spec.n_workers > 1:
-            ctx = multiprocessing.get_context("spawn")
-            self._pool = ProcessPoolExecutor(max_workers=self.spec.n_workers, mp_context=ctx)
-        elif kind == "dask":
+        if self.spec.kind == "dask":
             self._client, self._cluster = _dask_client(self.spec)
         return self
+
+    def _processes(self, n_tasks: int) -> ProcessPoolExecutor | None:
+        """The worker pool, started on the first map with work for more than one process
+        (spawning and importing costs about a second a worker: a command with one clip to
+        do, or none, does it here)."""
+        if self.spec.kind != "processes" or self.spec.n_workers < 2:
+            return None
+        if self._pool is None and n_tasks > 1:
+            ctx = multiprocessing.get_context("spawn")
+            self._pool = ProcessPoolExecutor(
+                max_workers=self.spec.n_workers,
+                mp_context=ctx,
+                initializer=_exit_with_driver,
+                initargs=(os.getpid(),),
+            )
+        return self._pool
+
+    def gather(self, fn: Callable, tasks: Iterable) -> list:
+        """Every result of ``fn`` over ``tasks``, in task order, once all are done."""
+        tasks = list(tasks)
+        return self._gather(fn, tasks) if tasks else []
 
     def __exit__(self, *exc) -> None:
         if self._pool is not None:
@@ -81,7 +100,7 @@ class Executor:
 
     def map(self, fn: Callable, tasks: Iterable) -> Iterator:
         tasks = list(tasks)
-        if self._pool is not None:
+        if self._processes(len(tasks)) is not None:
             # Fewer, larger pickles: a worker takes several clips at a time.
             chunk = max(1, len(tasks) // (4 * self.spec.n_workers))
             try:
@@ -102,6 +121,45 @@ class Executor:
                 yield result
         else:
             yield from map(fn, tasks)
+
+    def map_batches(self, fn: Callable, tasks: Iterable, size: int) -> Iterator[tuple[list, list]]:
+        """(tasks, results) of each run of ``size`` tasks, in task order. Every result of a
+        batch is computed before it is yielded and the next batch starts only when the
+        caller asks for it, so the caller's commit never overlaps running workers (the
+        database can be released between batches)."""
+        tasks = list(tasks)
+        for i in range(0, len(tasks), size):
+            batch = tasks[i : i + size]
+            yield batch, self._gather(fn, batch)
+
+    def _gather(self, fn: Callable, tasks: list) -> list:
+        if self._processes(len(tasks)) is not None:
+            # Small chunks: the batch ends only when its slowest chunk does.
+            chunk = max(1, len(tasks) // (8 * self.spec.n_workers))
+            try:
+                return list(self._pool.map(fn, tasks, chunksize=chunk))
+            except BrokenProcessPool as e:
+                raise _worker_lost("a worker process died") from e
+        if self._client is not None:
+            try:
+                return self._client.gather(self._client.map(fn, tasks, pure=False))
+            except Exception as e:
+                if type(e).__name__ != "KilledWorker":
+                    raise
+                raise _worker_lost(f"Dask workers died running a task ({e})") from e
+        return [fn(t) for t in tasks]
+
+
+def _exit_with_driver(driver_pid: int) -> None:
+    """In each worker: exit when the driver is gone. A killed driver (kill -9) cannot shut
+    its pool down, and a pool worker waits on its queue for ever: an orphan per core."""
+
+    def watch():
+        while os.getppid() == driver_pid:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True, name="exit-with-driver").start()
 
 
 def _worker_lost(what: str) -> MocapdbError:

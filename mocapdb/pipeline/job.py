@@ -13,10 +13,8 @@ run finds the unfinished work by the same queries):
    of them longer than ``SEGMENT_MIN_S`` seconds (mixed clips: frame ranges by label);
 5. refresh the neighbours table when anything changed.
 
-The job holds the database's writer lock (:mod:`mocapdb.writer_lock`) from start to end: a
-second run on the same database exits at once with "locked by another process". DuckDB's
-file lock it holds only while it reads or commits: between steps and batches it closes the
-file (:meth:`mocapdb.Corpus.release`), so queries, the viewer and notebooks get in.
+DuckDB's file lock is held for the whole job: a second run on the same database exits at
+once with "locked by another process".
 """
 
 from __future__ import annotations
@@ -110,27 +108,34 @@ def run_job(
     # Each step closes the connection before its long computations and after each batch it
     # commits (Corpus.release), so readers in other processes get in; a step with nothing
     # to do keeps it (a reopen costs ~50 ms). The writer lock is held throughout.
-    _ingest(corpus, sources, rep, progress, verify)
-    skip = _invalid_clips(corpus, rep, progress)
-    _train_if_missing(corpus, spec, rep, progress)
-    _fit_string_codebook_if_missing(corpus, spec, rep, progress)
-    _train_ranges_if_missing(corpus, spec, rep, progress)
-    skip |= _other_layouts(corpus, model, rep, progress)
-    usable = [c for c in all_clips(corpus) if c not in skip]
-    enc = encode_clips(corpus, string_codebook(model), usable, only_new=True, histogram_levels=[1])
-    rep.say(f"encode: {enc.clips} clips" if enc.clips else "encode: nothing new", progress)
-    # Segments before labels: a kill between the two leaves the clip unlabelled, so both
-    # steps are redone; and long clips without segments (however they got so) get them.
     with Executor(executor) as workers:
+        _ingest(corpus, sources, rep, progress, verify, workers)
+        skip = _invalid_clips(corpus, rep, progress)
+        _train_if_missing(corpus, spec, rep, progress)
+        _fit_string_codebook_if_missing(corpus, spec, rep, progress)
+        _train_ranges_if_missing(corpus, spec, rep, progress)
+        skip |= _other_layouts(corpus, model, rep, progress)
+        usable = [c for c in all_clips(corpus) if c not in skip]
+        enc = encode_clips(
+            corpus,
+            string_codebook(model),
+            usable,
+            only_new=True,
+            histogram_levels=[1],
+            executor=workers,
+        )
+        rep.say(f"encode: {enc.clips} clips" if enc.clips else "encode: nothing new", progress)
+        # Segments before labels: a kill between the two leaves the clip unlabelled, so both
+        # steps are redone; and long clips without segments (however they got so) get them.
         _segment_long_clips(corpus, model, skip, rep, progress, workers)
-    _label_new_clips(corpus, model, skip, rep, progress)
+        _label_new_clips(corpus, model, skip, rep, progress, workers)
     _refresh_retrieval(corpus, model, enc.clips > 0, rep, progress)
     rep.seconds = time.perf_counter() - t0
     return rep
 
 
-def _ingest(corpus: Corpus, sources, rep: JobReport, progress, verify=False) -> None:
-    r = ingest(corpus, sources, verify=verify)
+def _ingest(corpus: Corpus, sources, rep: JobReport, progress, verify=False, workers=None):
+    r = ingest(corpus, sources, verify=verify, executor=workers)
     rep.ingest_ok = r.ok
     for path, line, message in r.failed:
         rep.say(f"failed: {path}{f':{line}' if line else ''}: {message}", progress)
@@ -240,12 +245,12 @@ def _segment_long_clips(corpus: Corpus, model: str, skip, rep: JobReport, progre
         )
 
 
-def _label_new_clips(corpus: Corpus, model: str, skip, rep: JobReport, progress) -> None:
+def _label_new_clips(corpus: Corpus, model: str, skip, rep: JobReport, progress, workers=None):
     todo = [c for c in corpus.q.models.unlabelled_clips(model=model) if c not in skip]
     if not todo:
         rep.say("label: nothing new", progress)
         return
-    lr = label_clips(corpus, model, todo)
+    lr = label_clips(corpus, model, todo, executor=workers)
     counts = ", ".join(f"{k} {v}" for k, v in lr.counts.items())
     rep.say(f"label: {lr.n_clips} clips ({counts})", progress)
 
