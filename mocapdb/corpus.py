@@ -89,7 +89,9 @@ class Corpus:
 
     @property
     def q(self) -> sql.Bound:
-        return sql.bind(self.con)
+        # Bound to the live connection, not to today's: a ``corpus.q.job`` kept in a local
+        # variable still works after a release and reopen.
+        return sql.bind(_LiveConnection(self))
 
     def release(self) -> None:
         """Close the DuckDB connection until it is next used.
@@ -215,6 +217,18 @@ class Corpus:
     def __repr__(self) -> str:
         mode = "read-only" if self.read_only else "read-write"
         return f"<mocapdb.Corpus {self.path or MEMORY} ({mode})>"
+
+
+class _LiveConnection:
+    """Stands for a Corpus's current connection, whichever one that is."""
+
+    __slots__ = ("_corpus",)
+
+    def __init__(self, corpus: Corpus):
+        self._corpus = corpus
+
+    def __getattr__(self, name: str):
+        return getattr(self._corpus.con, name)
 
 
 def connect(path=MEMORY, *, read_only: bool = False, wait_s: float = 0.0) -> Corpus:

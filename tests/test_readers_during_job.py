@@ -104,6 +104,9 @@ def test_a_second_writer_is_refused_while_the_first_has_released_the_file(tmp_pa
 
 def test_a_released_corpus_reopens_on_its_next_statement(tmp_path):
     corpus = mocapdb.connect(tmp_path / "r.duckdb")
+    queries = corpus.q.database  # kept across the release: follows the new connection
+    corpus.release()
+    assert queries.meta_value(key="frames_dir") is not None
     corpus.release()
     assert corpus.q.database.meta_value(key="frames_dir") is not None  # reopened
     udfs = "SELECT count(*) FROM duckdb_functions() WHERE function_name = 'subclip_search'"

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
@@ -80,7 +81,7 @@ class Executor:
             self._pool = ProcessPoolExecutor(
                 max_workers=self.spec.n_workers,
                 mp_context=ctx,
-                initializer=_exit_with_driver,
+                initializer=_worker_init,
                 initargs=(os.getpid(),),
             )
         return self._pool
@@ -148,6 +149,23 @@ class Executor:
                     raise
                 raise _worker_lost(f"Dask workers died running a task ({e})") from e
         return [fn(t) for t in tasks]
+
+
+# One BLAS thread per worker: the pool already has a process per core, and OpenBLAS's own
+# threads (one per core in each process by default) then contend with the other workers and
+# spin while they wait (Dask's nanny sets the same variables for its workers).
+_ONE_THREAD = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def _worker_init(driver_pid: int) -> None:
+    """In each worker, before its first task: one BLAS thread, and exit with the driver."""
+    for name in _ONE_THREAD:
+        os.environ[name] = "1"  # for libraries not loaded yet
+    if "numpy" in sys.modules:  # loaded already (by unpickling the initializer's module)
+        from threadpoolctl import threadpool_limits  # scikit-learn's dependency
+
+        threadpool_limits(1)
+    _exit_with_driver(driver_pid)
 
 
 def _exit_with_driver(driver_pid: int) -> None:
