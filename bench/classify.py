@@ -10,12 +10,16 @@ mocapdb.models.protocols.stratified_folds).
 
 ``improved`` is the product's answer (each clip judged on its most class-like trimmed
 range, with the open-set score); ``improved-whole`` the same fit's whole-clip ``predict``.
+``improved-rotmat`` is the same model on the previous default representation (per-bone
+``rotmat+heading``: ``--representation rotmat+heading``), fitted in the same run so that the
+switch to the portable default is measured side by side (``--no-rotmat`` skips it).
 
 Seeds: where a seed matters (fold assignment of cv5, TSVQ initialisation, ROCKET kernels),
 ``--seeds`` runs repeat and the table gives mean ± std; DTW is deterministic given the folds.
 
 Usage: python bench/classify.py [--data ../shared/data] [--seeds 0,1,2]
-       [--protocols hdm05-xsub,hdm05-loso,hdm05-cv5,cmu-cv5] [--out bench/results/classify.json]
+       [--protocols hdm05-xsub,hdm05-loso,hdm05-cv5,cmu-cv5] [--peers minirocket,...]
+       [--no-rotmat] [--out bench/results/classify.json]
 """
 
 from __future__ import annotations
@@ -41,11 +45,14 @@ from mocapdb.models.registry import METHODS  # noqa: E402
 
 import mocapdb  # noqa: E402
 from mocapdb.pipeline.dataset import load_dataset  # noqa: E402
-from mocapdb.pipeline.evaluate import fit_predict_fold  # noqa: E402
+from mocapdb.pipeline.evaluate import check_no_leak, fit_predict_fold  # noqa: E402
 from mocapdb.pipeline.ingest import ingest  # noqa: E402
 from mocapdb.pipeline.label_sets import import_labels  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
+# The improved model's previous default representation, measured beside the current one.
+ROTMAT = "rotmat+heading"
+ROTMAT_SUBSAMPLE = 4  # and its codebooks on every 4th training frame
 PROTOCOLS = {  # name: (label source, protocol)
     "hdm05-xsub": ("hdm05", "xsub"),
     "hdm05-loso": ("hdm05", "loso"),
@@ -74,9 +81,25 @@ def string_pair_cost(suite, train, test) -> dict:
     }
 
 
-def run_fold(ds, fold, protocol, seed, with_peers, with_dtw, acc):
+def fit_rotmat(train, test, seed, protocol):
+    """The improved model on :data:`ROTMAT` as ``fit_predict_fold`` fits the default: (the
+    product's best labels, fit seconds, predict seconds)."""
+    kind = METHODS["improved"]
+    est = kind.build(seed, ROTMAT).set_params(subsample=ROTMAT_SUBSAMPLE)
+    groups = train.subjects if protocol in ("xsub", "loso", "openset") else None
+    t0 = time.perf_counter()
+    est.fit(train, train.labels, groups=groups)
+    t1 = time.perf_counter()
+    check_no_leak(est, test.clip_ids)
+    best = kind.predict(est, test).best
+    return best, t1 - t0, time.perf_counter() - t1
+
+
+def run_fold(ds, fold, protocol, seed, peer_names, with_rotmat, acc):
     train, test = ds.subset(fold.train), ds.subset(fold.test)
     rows = {}
+    if with_rotmat:
+        rows["improved-rotmat"] = fit_rotmat(train, test, seed, protocol)
     for method in ("D", "improved"):
         fitted = fit_predict_fold(method, train, test, seed, protocol)
         if method == "D":
@@ -89,7 +112,6 @@ def run_fold(ds, fold, protocol, seed, with_peers, with_dtw, acc):
             t = time.perf_counter()
             p = fitted.estimator.predict(test)
             rows["improved-whole"] = (p, fitted.fit_s, time.perf_counter() - t)
-    peer_names = [p for p in peers.PEERS if with_peers and (p != "dtw-1nn" or with_dtw)]
     for name in peer_names:
         series = ds.features[peers.REPRESENTATION]
         p, fit_s, pred_s = peers.PEERS[name](
@@ -115,6 +137,8 @@ def main():
     ap.add_argument("--seeds", default="0,1,2")
     ap.add_argument("--protocols", default=",".join(PROTOCOLS))
     ap.add_argument("--no-peers", action="store_true")
+    ap.add_argument("--peers", default=",".join(peers.PEERS), help="comma-separated peers to run")
+    ap.add_argument("--no-rotmat", action="store_true", help="skip improved-rotmat")
     ap.add_argument(
         "--dtw-seeds",
         type=int,
@@ -137,10 +161,15 @@ def main():
         {
             *METHODS["D"].representations(METHODS["D"].build()),
             *METHODS["improved"].representations(METHODS["improved"].build()),
+            *METHODS["improved"].representations(METHODS["improved"].build(0, ROTMAT)),
             peers.REPRESENTATION,
         }
     )
-    warm = {} if args.no_peers else {p: peers.warm_up(p) for p in peers.PEERS}
+    chosen = [] if args.no_peers else [p for p in args.peers.split(",") if p]
+    unknown_peers = set(chosen) - set(peers.PEERS)
+    if unknown_peers:
+        ap.error(f"--peers: no peer {sorted(unknown_peers)} (choose from {list(peers.PEERS)})")
+    warm = {p: peers.warm_up(p) for p in chosen}
     report = {"seeds": seeds, "peer_warm_up_s": warm, "protocols": {}}
     for pname in args.protocols.split(","):
         source, protocol = PROTOCOLS[pname]
@@ -149,7 +178,8 @@ def main():
         for k, seed in enumerate(seeds):
             fs = folds(protocol, ds.labels, ds.subjects, random_state=seed)
             for fold in fs:
-                run_fold(ds, fold, protocol, seed, not args.no_peers, k < args.dtw_seeds, acc)
+                names = [p for p in chosen if p != "dtw-1nn" or k < args.dtw_seeds]
+                run_fold(ds, fold, protocol, seed, names, not args.no_rotmat, acc)
             log(
                 f"{pname} seed {seed}: {len(fs)} folds done "
                 f"({time.perf_counter() - t_start:.0f} s so far)"
@@ -171,6 +201,11 @@ def main():
                     "n_test": len(next(iter(by_seed.values()))["truth"]),
                     "fit_s": float(np.mean([v["fit"] for v in by_seed.values()])),
                     "predict_s": float(np.mean([v["predict"] for v in by_seed.values()])),
+                    # Fit + predict seconds of each seed (its folds summed), and their median.
+                    "seconds_per_seed": [v["fit"] + v["predict"] for v in by_seed.values()],
+                    "seconds_median": float(
+                        np.median([v["fit"] + v["predict"] for v in by_seed.values()])
+                    ),
                 }
             )
         report["protocols"][pname] = {
@@ -194,6 +229,7 @@ def print_report(report):
     order = [
         "improved",
         "improved-whole",
+        "improved-rotmat",
         "minirocket",
         "multirocket",
         "dtw-1nn",
@@ -225,6 +261,12 @@ def print_report(report):
                 f"{r['method']:12s} {r['accuracy']:9.1%} {r['std']:7.1%} {r['n_seeds']:5d} "
                 f"{r['fit_s']:8.1f} {r['predict_s']:9.1f}"
             )
+        ref = {r["method"]: r["seconds_median"] for r in p["results"]}.get("minirocket")
+        if ref:
+            print("fit + predict, median over seeds, against MiniRocket's in the same run:")
+            for r in rows:
+                t = r["seconds_median"]
+                print(f"  {r['method']:14s} {t:7.1f} s  {t / ref:5.2f}x")
     print(f"\ntotal {report['total_seconds']:.0f} s")
 
 

@@ -13,8 +13,10 @@ class and overall (mean over classes; pooled over all folds' test clips as well)
 Methods, in one run on the same folds:
 
 - ``default``: the improved model as ``mocapdb train`` fits it (:mod:`mocapdb.models.open_set`:
-  novelty from the nearest training clip's Hellinger distance and the SVM margin; threshold
-  from a leave-one-class-out simulation on the training clips);
+  novelty from the nearest training clip's Hellinger distance, the SVM margin and the kernel
+  density; threshold from a leave-one-class-out simulation on the training clips);
+- ``default-rotmat``: the same model on its previous default representation (per-bone
+  ``rotmat+heading``; ``--no-rotmat`` skips it);
 - ``minirocket-msp``: MiniRocket features (aeon, 10,000 kernels, clips resampled to 128
   points, ``rotmat+heading``; see ``bench/peers.py``), standardised, multinomial logistic
   regression; novelty = 1 - the maximum softmax probability;
@@ -22,7 +24,10 @@ Methods, in one run on the same folds:
   training clip (cosine distance).
 
 The peers' thresholds follow the default model's rule: the ``1 - reject_rate`` quantile of
-the novelty of out-of-fold known clips, with one training actor held out at a time.
+the novelty of out-of-fold known clips, with one training actor held out at a time. A second
+table gives every method's known accuracy and unknown rejection at the thresholds the other
+reject rates of :data:`mocapdb.models.open_set.REPORTED_RATES` would have stored (each still
+fitted on the training clips only): the trade-off, not a choice made on the test actors.
 
 Usage: python bench/openset.py [--data ../shared/data] [--seeds 0] [--classes A,B]
        [--out bench/results/openset.json]
@@ -46,19 +51,22 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import peers  # noqa: E402
 from common import environment  # noqa: E402
-from mocapdb.models.open_set import auroc  # noqa: E402
+from mocapdb.models.open_set import REPORTED_RATES, auroc  # noqa: E402
 from mocapdb.models.protocols import folds  # noqa: E402
 from mocapdb.models.registry import METHODS, UNKNOWN  # noqa: E402
 
 import mocapdb  # noqa: E402
 from mocapdb.pipeline.dataset import load_dataset  # noqa: E402
-from mocapdb.pipeline.evaluate import fit_predict_fold  # noqa: E402
+from mocapdb.pipeline.evaluate import check_no_leak, fit_predict_fold  # noqa: E402
 from mocapdb.pipeline.ingest import ingest  # noqa: E402
 from mocapdb.pipeline.label_sets import import_labels  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 REJECT_RATE = 0.05  # the default model's reject_rate, used for the peers' thresholds too
-METHOD_ORDER = ("default", "minirocket-msp", "minirocket-nn")
+METHOD_ORDER = ("default", "default-rotmat", "minirocket-msp", "minirocket-nn")
+# The default model's previous representation, measured beside it (``default-rotmat``).
+ROTMAT = "rotmat+heading"
+ROTMAT_SUBSAMPLE = 4  # and its codebooks on every 4th training frame
 
 
 def log(msg):
@@ -124,10 +132,12 @@ def peer_fold(train_series, y_tr, groups, test_series, seed):
             if len(np.unique(y_tr[~held])) < 2:
                 continue
             oof.append(peer(F_tr[~held], y_tr[~held], F_tr[held])[1])
-        threshold = float(np.quantile(np.concatenate(oof), 1 - REJECT_RATE))
+        oof = np.concatenate(oof)
+        threshold = float(np.quantile(oof, 1 - REJECT_RATE))
         best, novelty = peer(F_tr, y_tr, F_te)
         decision = np.where(novelty > threshold, UNKNOWN, best).astype(object)
-        out[name] = (decision, best, novelty, threshold)
+        sweep = {f"{r:g}": float(np.quantile(oof, 1 - r)) for r in REPORTED_RATES}
+        out[name] = (decision, best, novelty, threshold, sweep)
         seconds[name] = shared + time.perf_counter() - t
     return out, seconds
 
@@ -135,9 +145,42 @@ def peer_fold(train_series, y_tr, groups, test_series, seed):
 # -- the run ----------------------------------------------------------------------------------
 
 
-def fold_row(name, seed, fold, truth, decision, best, novelty, threshold, seconds):
+def rotmat_row(train, test, seed, fold):
+    """``default-rotmat``: the default model on its previous representation (per-bone
+    ``rotmat+heading``), fitted as ``fit_predict_fold`` fits the default."""
+    kind = METHODS["improved"]
+    est = kind.build(seed, ROTMAT).set_params(subsample=ROTMAT_SUBSAMPLE)
+    t = time.perf_counter()
+    est.fit(train, train.labels, groups=train.subjects)
+    check_no_leak(est, test.clip_ids)
+    a = kind.predict(est, test)
+    seconds = time.perf_counter() - t
+    return fold_row(
+        "default-rotmat",
+        seed,
+        fold,
+        test.labels,
+        a.labels,
+        a.best,
+        a.novelty,
+        est.threshold_,
+        seconds,
+        est.novelty_.known_quantiles_,
+    )
+
+
+def fold_row(name, seed, fold, truth, decision, best, novelty, threshold, seconds, sweep):
+    """One method on one fold; ``sweep`` maps other reject rates to the thresholds the same
+    rule would have stored with them (fitted on the training clips, as ``threshold``)."""
     unknown = truth == fold.unknown
+    novelty = np.asarray(novelty, float)
+
+    def at(thr):
+        d = np.where(novelty > thr, UNKNOWN, best).astype(object)
+        return (d[~unknown] == truth[~unknown]).tolist(), (d[unknown] == UNKNOWN).tolist()
+
     return {
+        "_sweep": {r: at(thr) for r, thr in sweep.items()},
         "method": name,
         "seed": seed,
         "held_out": fold.unknown,
@@ -196,6 +239,19 @@ def summarise(rows, seeds):
                 "known_accuracy": pooled("_known_right"),
                 "unknown_rejected": pooled("_unknown_rejected"),
                 "seconds": float(np.sum([r["seconds"] for r in mine]) / len(seeds)),
+                # Pooled known accuracy and unknown rejection at the thresholds other
+                # reject rates would have stored (the same training-only rule).
+                "sweep": {
+                    rate: {
+                        "known_accuracy": float(
+                            np.mean(sum((r["_sweep"][rate][0] for r in mine), []))
+                        ),
+                        "unknown_rejected": float(
+                            np.mean(sum((r["_sweep"][rate][1] for r in mine), []))
+                        ),
+                    }
+                    for rate in mine[0]["_sweep"]
+                },
                 "per_class": per_class,
             }
         )
@@ -208,6 +264,7 @@ def main():
     ap.add_argument("--seeds", default="0")
     ap.add_argument("--classes", help="comma-separated held-out classes (default: every one)")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "openset.json"))
+    ap.add_argument("--no-rotmat", action="store_true", help="skip default-rotmat")
     args = ap.parse_args()
     seeds = [int(s) for s in args.seeds.split(",")]
     t_start = time.perf_counter()
@@ -215,9 +272,9 @@ def main():
     con = mocapdb.connect(Path(tmp.name) / "bench.duckdb")
     ingest(con, [args.data])
     import_labels(con, Path(args.data) / "hdm05" / "labels.csv", source="hdm05")
-    reps = sorted(
-        {*METHODS["improved"].representations(METHODS["improved"].build()), peers.REPRESENTATION}
-    )
+    kind = METHODS["improved"]
+    extra = [] if args.no_rotmat else kind.representations(kind.build(0, ROTMAT))
+    reps = sorted({*kind.representations(kind.build()), *extra, peers.REPRESENTATION})
     ds = load_dataset(con, reps, source="hdm05")
     warm = peers.warm_up("minirocket")
     rows = []
@@ -239,8 +296,11 @@ def main():
                     a.novelty,
                     fitted.estimator.threshold_,
                     fitted.fit_s + fitted.predict_s,
+                    fitted.estimator.novelty_.known_quantiles_,
                 )
             )
+            if not args.no_rotmat:
+                rows.append(rotmat_row(train, test, seed, fold))
             series = ds.features[peers.REPRESENTATION]
             out, seconds = peer_fold(
                 [series[i] for i in fold.train],
@@ -249,7 +309,7 @@ def main():
                 [series[i] for i in fold.test],
                 seed,
             )
-            for name, (decision, best, novelty, threshold) in out.items():
+            for name, (decision, best, novelty, threshold, sweep) in out.items():
                 rows.append(
                     fold_row(
                         name,
@@ -261,6 +321,7 @@ def main():
                         novelty,
                         threshold,
                         seconds[name],
+                        sweep,
                     )
                 )
             done = {
@@ -307,6 +368,15 @@ def print_report(report):
             f"{r['method']:16s} {r['known_accuracy']:9.1%} {r['unknown_rejected']:16.1%} "
             f"{r['seconds']:8.1f}"
         )
+    print("\nknown accuracy / unknown rejected at the thresholds other reject rates store")
+    rates = list(results[0]["sweep"])
+    print(f"{'method':16s} " + " ".join(f"{'rate ' + r:>13s}" for r in rates))
+    for r in results:
+        cells = [
+            f"{r['sweep'][k]['known_accuracy']:6.1%}/{r['sweep'][k]['unknown_rejected']:6.1%}"
+            for k in rates
+        ]
+        print(f"{r['method']:16s} " + " ".join(f"{c:>13s}" for c in cells))
     print(f"\ntotal {report['total_seconds']:.0f} s")
 
 

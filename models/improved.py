@@ -37,6 +37,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import sklearn
 from sklearn.base import BaseEstimator, ClassifierMixin
 from sklearn.utils import check_random_state
 from sklearn.utils.validation import check_is_fitted
@@ -50,6 +51,7 @@ from mocapdb.models.dominant import TRIM, slice_clips, trim_ranges
 from mocapdb.models.folds import FitLog, search_folds
 from mocapdb.models.method_b import PoseHistogramSVM
 from mocapdb.models.open_set import (
+    DEFAULT_WEIGHTS,
     UNKNOWN,
     NoveltyRule,
     class_density,
@@ -125,6 +127,9 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
     reject_rate : float, default 0.05
         Share of held-out clips of *known* classes the novelty threshold rejects in the
         inner simulation (:class:`mocapdb.models.open_set.NoveltyRule`).
+    novelty_weights : tuple of 3 float, default (0.75, 0.75, 1.5)
+        Weights of the distance, margin and density in the novelty
+        (:class:`mocapdb.models.open_set.NoveltyRule`).
     trim : sequence of float, default (0.0, 0.2)
         Shares cut off each end of a clip to form the candidate ranges of
         :meth:`predict_open` (``(0.0,)``: the whole clip only).
@@ -180,6 +185,7 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
         n_splits=5,
         calibration="platt",
         reject_rate=0.05,
+        novelty_weights=DEFAULT_WEIGHTS,
         trim=TRIM,
         trim_gain=4.0,
         random_state=None,
@@ -197,6 +203,7 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
         self.n_splits = n_splits
         self.calibration = calibration
         self.reject_rate = reject_rate
+        self.novelty_weights = novelty_weights
         self.trim = trim
         self.trim_gain = trim_gain
         self.random_state = random_state
@@ -231,6 +238,7 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
                 f"'calibration' must be one of {CALIBRATIONS} (got {self.calibration!r})"
             )
         trim_ranges(10, self.trim)  # raises on bad shares
+        NoveltyRule(self.reject_rate, self.novelty_weights)._signed_weights()  # raises too
         return [tuple(int(L) for L in s) for s in sets]
 
     def _encode(self, X) -> list[dict[str, np.ndarray]]:
@@ -283,7 +291,10 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
             subjects, which matches a cross-subject outer protocol (xsub, loso).
         """
         level_sets = self._check_params()
-        X = as_clipset(X, clip_ids)
+        with _internal_arrays():
+            return self._fit(level_sets, as_clipset(X, clip_ids), y, groups)
+
+    def _fit(self, level_sets, X, y, groups):
         ids, y = X.clip_ids, np.asarray(y)
         if y.shape != (len(X),):
             raise ValueError(f"'y' must have one label per clip, shape ({len(X)},) (got {y.shape})")
@@ -363,7 +374,7 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
             self.calibrator_ = ConfidenceCalibrator(self.calibration)
             self.calibrator_.fit(sim.oof_margin, sim.oof_correct)
         if len(sim.distance) and not sim.unknown.all():
-            self.novelty_ = NoveltyRule(self.reject_rate).fit(
+            self.novelty_ = NoveltyRule(self.reject_rate, self.novelty_weights).fit(
                 sim.distance, sim.margin, sim.density, sim.unknown
             )
 
@@ -452,7 +463,8 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
         (class names, one per clip) judges that class instead of the best one."""
         check_is_fitted(self, "svm_")
         H = self._histograms(X) if histograms is None else np.asarray(histograms)
-        pred, M, votes = class_margins(self.svm_.svc_, self.svm_._gram(H))
+        with _internal_arrays():
+            pred, M, votes = class_margins(self.svm_.svc_, self.svm_._gram(H))
         if labels is not None:
             labels = np.asarray(labels)
             pred = np.minimum(np.searchsorted(self.classes_, labels), len(self.classes_) - 1)
@@ -531,6 +543,16 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
         """(labels, soft scores) from one encoding pass."""
         pred, soft = self.svm_.predict_scores(self._histograms(X))
         return self.classes_[pred], soft
+
+
+def _internal_arrays():
+    """scikit-learn without its per-call checks, for the ~200 SVC fits and decision
+    functions of a fit on kernel matrices this module computed (finite by construction) with
+    parameters it chose: the checks (finiteness, parameter and target validation) cost about
+    as much as libsvm itself on ~200 clips (measured: 60 fit + decision pairs on a 127-clip
+    kernel, 0.45-0.87x the time with them skipped). The user's own inputs are checked before
+    (:meth:`ImprovedClassifier._check_params`, the label checks in ``fit``)."""
+    return sklearn.config_context(assume_finite=True, skip_parameter_validation=True)
 
 
 def deep_shares(codes, depth: int) -> np.ndarray:

@@ -20,7 +20,13 @@ from mocapdb.models.calibration import (
 from mocapdb.models.clips import ClipSet
 from mocapdb.models.dominant import slice_clips, trim_ranges
 from mocapdb.models.improved import ImprovedClassifier
-from mocapdb.models.open_set import NoveltyRule, auroc, simulate_open_set, unit_roots
+from mocapdb.models.open_set import (
+    DEFAULT_WEIGHTS,
+    NoveltyRule,
+    auroc,
+    simulate_open_set,
+    unit_roots,
+)
 from mocapdb.models.protocols import folds
 from mocapdb.models.registry import UNKNOWN
 from mocapdb.pipeline.dataset import frames_dataset, load_dataset
@@ -98,6 +104,31 @@ def test_novelty_rule_threshold_is_the_known_quantile():
     assert rule.describe()["threshold"] == pytest.approx(rule.threshold_)
     with pytest.raises(ValueError, match="'reject_rate' must be a number in"):
         NoveltyRule(reject_rate=1.5).fit(d, m, k, unknown)
+
+
+def test_novelty_weights_weigh_each_standardised_feature():
+    """novelty = w_d z(distance) - w_m z(tanh(margin)) - w_k z(density); the default counts
+    the density twice (sum 3, the scale trim_gain was set on); the rule keeps the thresholds
+    of other reject rates, the stored one among them."""
+    rng = np.random.default_rng(3)
+    d, m, k = rng.normal(0.3, 0.1, 300), rng.normal(1.0, 0.5, 300), rng.normal(-1.0, 0.4, 300)
+    unknown = np.zeros(300, bool)
+    unknown[:30] = True
+    z = [(v - v[~unknown].mean()) / v[~unknown].std() for v in (d, np.tanh(m), k)]
+    assert DEFAULT_WEIGHTS == (0.75, 0.75, 1.5)
+    for w in (DEFAULT_WEIGHTS, (1.0, 1.0, 1.0), (0.0, 0.0, 1.0)):
+        rule = NoveltyRule(0.05, weights=w).fit(d, m, k, unknown)
+        want = w[0] * z[0] - w[1] * z[1] - w[2] * z[2]
+        np.testing.assert_allclose(rule.score(d, m, k), want, atol=1e-9)
+        assert rule.known_quantiles_["0.05"] == pytest.approx(rule.threshold_)
+        assert rule.describe()["weights"] == list(w)
+    q = rule.known_quantiles_
+    assert q["0.025"] >= q["0.05"] >= q["0.1"] >= q["0.15"]  # a higher rate, a lower bar
+    for bad in ((1.0, 1.0), (1.0, -1.0, 1.0), (1.0, np.nan, 1.0), "abc", (True, 1.0, 1.0)):
+        with pytest.raises(ValueError, match="'weights' must be 3 finite numbers >= 0"):
+            NoveltyRule(weights=bad).fit(d, m, k, unknown)
+    with pytest.raises(ValueError, match="'weights' must be 3"):
+        ImprovedClassifier(novelty_weights=(1.0,)).fit(*synthetic_clips(3, 4)[:2])
 
 
 def test_simulation_holds_out_each_class_in_each_fold():
