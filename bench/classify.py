@@ -52,16 +52,7 @@ from mocapdb.pipeline.label_sets import import_labels  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 # The improved model's previous default representation, measured beside the current one.
 ROTMAT = "rotmat+heading"
-
-
-def previous_default(seed):
-    """The default model before the portable one: ImprovedClassifier's own defaults
-    (per-bone rotmat+heading, codebooks on every 4th frame, the full search grid)."""
-    from mocapdb.models.improved import ImprovedClassifier
-
-    return ImprovedClassifier(random_state=seed)
-
-
+ROTMAT_SUBSAMPLE = 4  # and its codebooks on every 4th training frame
 PROTOCOLS = {  # name: (label source, protocol)
     "hdm05-xsub": ("hdm05", "xsub"),
     "hdm05-loso": ("hdm05", "loso"),
@@ -94,7 +85,7 @@ def fit_rotmat(train, test, seed, protocol):
     """The improved model on :data:`ROTMAT` as ``fit_predict_fold`` fits the default: (the
     product's best labels, fit seconds, predict seconds)."""
     kind = METHODS["improved"]
-    est = previous_default(seed)
+    est = kind.build(seed, ROTMAT).set_params(subsample=ROTMAT_SUBSAMPLE)
     groups = train.subjects if protocol in ("xsub", "loso", "openset") else None
     t0 = time.perf_counter()
     est.fit(train, train.labels, groups=groups)
@@ -170,7 +161,7 @@ def main():
         {
             *METHODS["D"].representations(METHODS["D"].build()),
             *METHODS["improved"].representations(METHODS["improved"].build()),
-            *METHODS["improved"].representations(previous_default(0)),
+            *METHODS["improved"].representations(METHODS["improved"].build(0, ROTMAT)),
             peers.REPRESENTATION,
         }
     )

@@ -66,14 +66,7 @@ REJECT_RATE = 0.05  # the default model's reject_rate, used for the peers' thres
 METHOD_ORDER = ("default", "default-rotmat", "minirocket-msp", "minirocket-nn")
 # The default model's previous representation, measured beside it (``default-rotmat``).
 ROTMAT = "rotmat+heading"
-
-
-def previous_default(seed):
-    """The default model before the portable one: ImprovedClassifier's own defaults
-    (per-bone rotmat+heading, codebooks on every 4th frame, the full search grid)."""
-    from mocapdb.models.improved import ImprovedClassifier
-
-    return ImprovedClassifier(random_state=seed)
+ROTMAT_SUBSAMPLE = 4  # and its codebooks on every 4th training frame
 
 
 def log(msg):
@@ -156,7 +149,7 @@ def rotmat_row(train, test, seed, fold):
     """``default-rotmat``: the default model on its previous representation (per-bone
     ``rotmat+heading``), fitted as ``fit_predict_fold`` fits the default."""
     kind = METHODS["improved"]
-    est = previous_default(seed)
+    est = kind.build(seed, ROTMAT).set_params(subsample=ROTMAT_SUBSAMPLE)
     t = time.perf_counter()
     est.fit(train, train.labels, groups=train.subjects)
     check_no_leak(est, test.clip_ids)
@@ -280,7 +273,7 @@ def main():
     ingest(con, [args.data])
     import_labels(con, Path(args.data) / "hdm05" / "labels.csv", source="hdm05")
     kind = METHODS["improved"]
-    extra = [] if args.no_rotmat else kind.representations(previous_default(0))
+    extra = [] if args.no_rotmat else kind.representations(kind.build(0, ROTMAT))
     reps = sorted({*kind.representations(kind.build()), *extra, peers.REPRESENTATION})
     ds = load_dataset(con, reps, source="hdm05")
     warm = peers.warm_up("minirocket")

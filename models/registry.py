@@ -106,26 +106,12 @@ class Improved(Method):
     def build(self, random_state: int = 0, representation: str | None = None):
         from mocapdb.models.improved import ImprovedClassifier
 
-        # The default is the portable representation (joint positions after forward
-        # kinematics, any rig): its frames have 55-59 columns instead of the 255-261 of
-        # per-bone rotmat+heading. Measured in one run each (bench/classify.py, seeds 0-2,
-        # against improved-rotmat, the previous default, and MiniRocket): cross-subject
-        # fit + predict 3.3 s against 12.9 s and MiniRocket's 3.5 s (0.95x), accuracy 99.3%
-        # against 100% (one test clip wrong in seeds 1 and 2: a squat as a deposit, a grab as
-        # a hop); leave-one-subject-out 99.8% against 99.5%; open-set unknown rejection 76.8%
-        # against 65.7% (bench/openset.py). `--representation rotmat+heading` trains the
-        # previous representation.
-        representation = DEFAULT_REPRESENTATION if representation is None else representation
-        # Poses centred per clip, velocities over 4 frames. Codebooks on every 8th training
-        # frame (15 per second at 120 fps), not every 4th: the same HDM05 accuracy (portable,
-        # cross-subject 295/297 over seeds 0-2 and leave-one-subject-out 287/287 at seed 0
-        # with both) and the trees fit in half the time.
+        if representation is None:
+            return ImprovedClassifier(random_state=random_state)
+        # Poses centred per clip, velocities over 4 frames, as the default's are.
         return ImprovedClassifier(
             pose_representation=f"{representation}+center",
             velocity_representation=f"{representation}+vel4",
-            subsample=CODEBOOK_SUBSAMPLE,
-            C_grid=C_GRID,
-            gamma_grid=GAMMA_GRID,
             random_state=random_state,
         )
 
@@ -228,19 +214,6 @@ METHODS: dict[str, Method] = {
     )
 }
 DEFAULT_METHOD = "improved"
-# What the improved model reads when no representation is asked for (a train, the job,
-# an evaluation): its models then label clips of every rig, BVH included, and the job's
-# companions (range classifier, string codebook) follow it (train.base_representation).
-DEFAULT_REPRESENTATION = "portable"
-# Every how-many-th training frame the improved model's codebooks are fitted on.
-CODEBOOK_SUBSAMPLE = 8
-# The improved model's search grid: the cells its inner CV ever picked on HDM05 (every fold
-# of cross-subject seeds 0-2, leave-one-subject-out seeds 0-2 and the 11 open-set folds, 27
-# fits: gamma 0.25, 0.5 or 1, C 1, 10 or 100) and on the CMU clips (0.5, 1). The search takes
-# the best cell, so a grid that still holds it fits the same model: 18 cells instead of the
-# class defaults' 40, and the search, about a third of the fit, takes half as long.
-C_GRID = (1.0, 10.0, 100.0)
-GAMMA_GRID = (0.25, 0.5, 1.0)
 
 
 def method(name: str) -> Method:

@@ -310,39 +310,6 @@ def test_improved_is_deterministic_and_clonable():
     assert (runs[0][0] == y[te]).mean() >= 0.8
 
 
-def test_a_grid_that_holds_the_chosen_cell_fits_the_same_model():
-    """The search takes the best cell (ties: earliest setting, smallest C), so removing cells
-    it did not pick changes nothing: why the registry's default may search a smaller grid."""
-    X, y, subjects = synthetic_clips(n_per_class=4, n_classes=4)
-    tr, te = subjects != "s0", subjects == "s0"
-    params = {**SMALL_IMPROVED, "C_grid": (1.0, 10.0, 100.0), "gamma_grid": (0.25, 0.5, 1.0, 2.0)}
-    full = ImprovedClassifier(random_state=0, **params).fit(
-        X.subset(tr), y[tr], groups=subjects[tr]
-    )
-    chosen = full.selected_
-    small = ImprovedClassifier(
-        random_state=0, **{**params, "C_grid": (chosen["C"],), "gamma_grid": (chosen["gamma"],)}
-    ).fit(X.subset(tr), y[tr], groups=subjects[tr])
-    assert small.selected_ == chosen
-    a, b = full.assess(X.subset(te)), small.assess(X.subset(te))
-    np.testing.assert_array_equal(a.labels, b.labels)
-    np.testing.assert_allclose(a.novelty, b.novelty)
-    np.testing.assert_allclose(a.confidence, b.confidence)
-
-
-def test_registry_default_is_the_portable_model_with_the_small_grid():
-    from mocapdb.models.registry import C_GRID, GAMMA_GRID, METHODS
-
-    est = METHODS["improved"].build(0)
-    assert METHODS["improved"].representations(est) == ["portable+center", "portable+vel4"]
-    assert (est.C_grid, est.gamma_grid, est.subsample) == (C_GRID, GAMMA_GRID, 8)
-    # Every cell of the small grid is in the class's own (the previous default's) grid.
-    full = ImprovedClassifier()
-    assert set(C_GRID) <= set(full.C_grid) and set(GAMMA_GRID) <= set(full.gamma_grid)
-    old = METHODS["improved"].build(0, "rotmat+heading")
-    assert old.pose_representation == full.pose_representation
-
-
 def test_inner_folds_hold_out_whole_groups():
     rng = np.random.RandomState(0)
     groups = np.repeat(["a", "b", "c", "d"], 3)

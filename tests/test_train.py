@@ -63,16 +63,13 @@ def test_predictions_readable_by_a_plain_duckdb_client(trained):
         WHERE model = 'cmu-model' AND label = 'Walk' AND confidence > 0.5 ORDER BY clip_id
     """).fetchall()
     assert ("02_01",) in walks
-    # Training-set fit: the labelled CMU clips predicted as their own labels. 36 of 36 with
-    # per-bone rotmat+heading; 33 of 36 with the portable default, whose inner CV picks C = 1
-    # on these 36 clips (two Kickball clips and the single Salsa Dance clip come out as
-    # Forward Jump; 5-fold CV is 35 of 36 with either).
+    # Training-set fit: every labelled CMU clip predicted as its own label.
     agree = plain.execute("""
         SELECT avg((p.label = l.label)::INTEGER) FROM predictions p
         JOIN labels l ON l.clip_id = p.clip_id AND l.source = 'cmu'
         WHERE p.model = 'cmu-model'
     """).fetchall()[0][0]
-    assert agree >= 33 / 36
+    assert agree > 0.95
     n_scores = plain.execute("SELECT count(*) FROM scores WHERE model = 'cmu-model'").fetchall()[0][
         0
     ]
