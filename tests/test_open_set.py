@@ -28,7 +28,7 @@ from mocapdb.models.open_set import (
     unit_roots,
 )
 from mocapdb.models.protocols import folds
-from mocapdb.models.registry import UNKNOWN
+from mocapdb.models.registry import METHODS, UNKNOWN
 from mocapdb.pipeline.dataset import frames_dataset, load_dataset
 from mocapdb.pipeline.frames import Layouts
 from mocapdb.pipeline.label_sets import import_labels
@@ -258,3 +258,38 @@ def test_whole_clip_label_follows_the_dominant_motion(hdm05_open):
     )
     # Named from the whole clip, none of the 16 is a squat (measured); with trims 14 are.
     assert right >= 0.85 and right >= right_whole + 0.5, (right, right_whole, labels)
+
+
+# --- the portable model without squats --------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def hdm05_no_squats(real_db, data_dir, tmp_path_factory):
+    """The registry's improved model on the portable representation (``--representation
+    portable``) trained on the training actors' clips without squats, and the test actors'
+    clips."""
+    db = copy_db(real_db, tmp_path_factory.mktemp("open_set_portable"))
+    con = mocapdb.connect(db)
+    import_labels(con, data_dir / "hdm05" / "labels.csv", source="hdm05")
+    kind = METHODS["improved"]
+    model = kind.build(0, "portable")
+    ds = load_dataset(con, kind.representations(model), source="hdm05")
+    con.close()
+    (fold,) = folds("xsub", ds.labels, ds.subjects)
+    train = fold.train[ds.labels[fold.train] != "squat1Reps"]
+    model.fit(ds.subset(train), ds.labels[train], groups=ds.subjects[train])
+    return model, ds.subset(fold.test)
+
+
+def test_portable_model_ranks_unseen_squats_as_novel(hdm05_no_squats):
+    """Squats look like deposits to the nearest-clip distance and the margin, not to the
+    density: with the density counted twice the unseen squats rank above the known clips
+    (AUROC 0.93 in bench/openset.py, 0.88 with equal weights), and the known clips stay
+    right."""
+    model, test = hdm05_no_squats
+    assert model.novelty_.describe()["weights"] == list(DEFAULT_WEIGHTS)
+    a = model.predict_open(test)
+    squat = test.labels == "squat1Reps"
+    assert auroc(a.novelty, squat) >= 0.9
+    assert np.mean(a.best_labels[~squat] == test.labels[~squat]) >= 0.99
+    assert np.mean(a.labels[~squat] == test.labels[~squat]) >= 0.95
