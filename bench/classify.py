@@ -10,9 +10,9 @@ mocapdb.models.protocols.stratified_folds).
 
 ``improved`` is the product's answer (each clip judged on its most class-like trimmed
 range, with the open-set score); ``improved-whole`` the same fit's whole-clip ``predict``.
-``improved-rotmat`` is the same model on the previous default representation (per-bone
-``rotmat+heading``: ``--representation rotmat+heading``), fitted in the same run so that the
-switch to the portable default is measured side by side (``--no-rotmat`` skips it).
+``improved-rotmat`` is the model on per-bone ``rotmat+heading`` with codebooks on every 4th
+frame (today's default), fitted in the same run so that a different default (e.g. the
+portable one of commit e2ea67a) is measured beside it (``--no-rotmat`` skips it).
 
 Seeds: where a seed matters (fold assignment of cv5, TSVQ initialisation, ROCKET kernels),
 ``--seeds`` runs repeat and the table gives mean ± std; DTW is deterministic given the folds.
@@ -50,7 +50,7 @@ from mocapdb.pipeline.ingest import ingest  # noqa: E402
 from mocapdb.pipeline.label_sets import import_labels  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-# The improved model's previous default representation, measured beside the current one.
+# The per-bone representation (today's default), measured beside the registry's default.
 ROTMAT = "rotmat+heading"
 ROTMAT_SUBSAMPLE = 4  # and its codebooks on every 4th training frame
 PROTOCOLS = {  # name: (label source, protocol)

@@ -15,8 +15,9 @@ Methods, in one run on the same folds:
 - ``default``: the improved model as ``mocapdb train`` fits it (:mod:`mocapdb.models.open_set`:
   novelty from the nearest training clip's Hellinger distance, the SVM margin and the kernel
   density; threshold from a leave-one-class-out simulation on the training clips);
-- ``default-rotmat``: the same model on its previous default representation (per-bone
-  ``rotmat+heading``; ``--no-rotmat`` skips it);
+- ``default-rotmat``: the same model on per-bone ``rotmat+heading`` with codebooks on every
+  4th frame (today's default: the row measures a different default, e.g. the portable one of
+  commit e2ea67a, beside it; ``--no-rotmat`` skips it);
 - ``minirocket-msp``: MiniRocket features (aeon, 10,000 kernels, clips resampled to 128
   points, ``rotmat+heading``; see ``bench/peers.py``), standardised, multinomial logistic
   regression; novelty = 1 - the maximum softmax probability;
@@ -64,7 +65,7 @@ from mocapdb.pipeline.label_sets import import_labels  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 REJECT_RATE = 0.05  # the default model's reject_rate, used for the peers' thresholds too
 METHOD_ORDER = ("default", "default-rotmat", "minirocket-msp", "minirocket-nn")
-# The default model's previous representation, measured beside it (``default-rotmat``).
+# The per-bone representation (today's default), measured beside the registry's default.
 ROTMAT = "rotmat+heading"
 ROTMAT_SUBSAMPLE = 4  # and its codebooks on every 4th training frame
 
@@ -146,8 +147,8 @@ def peer_fold(train_series, y_tr, groups, test_series, seed):
 
 
 def rotmat_row(train, test, seed, fold):
-    """``default-rotmat``: the default model on its previous representation (per-bone
-    ``rotmat+heading``), fitted as ``fit_predict_fold`` fits the default."""
+    """``default-rotmat``: the model on per-bone ``rotmat+heading`` (codebooks on every 4th
+    frame), fitted as ``fit_predict_fold`` fits the default."""
     kind = METHODS["improved"]
     est = kind.build(seed, ROTMAT).set_params(subsample=ROTMAT_SUBSAMPLE)
     t = time.perf_counter()
