@@ -20,9 +20,15 @@ from mocapdb.models.calibration import (
 from mocapdb.models.clips import ClipSet
 from mocapdb.models.dominant import slice_clips, trim_ranges
 from mocapdb.models.improved import ImprovedClassifier
-from mocapdb.models.open_set import NoveltyRule, auroc, simulate_open_set, unit_roots
+from mocapdb.models.open_set import (
+    DEFAULT_WEIGHTS,
+    NoveltyRule,
+    auroc,
+    simulate_open_set,
+    unit_roots,
+)
 from mocapdb.models.protocols import folds
-from mocapdb.models.registry import UNKNOWN
+from mocapdb.models.registry import METHODS, UNKNOWN
 from mocapdb.pipeline.dataset import frames_dataset, load_dataset
 from mocapdb.pipeline.frames import Layouts
 from mocapdb.pipeline.label_sets import import_labels
@@ -98,6 +104,31 @@ def test_novelty_rule_threshold_is_the_known_quantile():
     assert rule.describe()["threshold"] == pytest.approx(rule.threshold_)
     with pytest.raises(ValueError, match="'reject_rate' must be a number in"):
         NoveltyRule(reject_rate=1.5).fit(d, m, k, unknown)
+
+
+def test_novelty_weights_weigh_each_standardised_feature():
+    """novelty = w_d z(distance) - w_m z(tanh(margin)) - w_k z(density); the default counts
+    the density twice (sum 3, the scale trim_gain was set on); the rule keeps the thresholds
+    of other reject rates, the stored one among them."""
+    rng = np.random.default_rng(3)
+    d, m, k = rng.normal(0.3, 0.1, 300), rng.normal(1.0, 0.5, 300), rng.normal(-1.0, 0.4, 300)
+    unknown = np.zeros(300, bool)
+    unknown[:30] = True
+    z = [(v - v[~unknown].mean()) / v[~unknown].std() for v in (d, np.tanh(m), k)]
+    assert DEFAULT_WEIGHTS == (0.75, 0.75, 1.5)
+    for w in (DEFAULT_WEIGHTS, (1.0, 1.0, 1.0), (0.0, 0.0, 1.0)):
+        rule = NoveltyRule(0.05, weights=w).fit(d, m, k, unknown)
+        want = w[0] * z[0] - w[1] * z[1] - w[2] * z[2]
+        np.testing.assert_allclose(rule.score(d, m, k), want, atol=1e-9)
+        assert rule.known_quantiles_["0.05"] == pytest.approx(rule.threshold_)
+        assert rule.describe()["weights"] == list(w)
+    q = rule.known_quantiles_
+    assert q["0.025"] >= q["0.05"] >= q["0.1"] >= q["0.15"]  # a higher rate, a lower bar
+    for bad in ((1.0, 1.0), (1.0, -1.0, 1.0), (1.0, np.nan, 1.0), "abc", (True, 1.0, 1.0)):
+        with pytest.raises(ValueError, match="'weights' must be 3 finite numbers >= 0"):
+            NoveltyRule(weights=bad).fit(d, m, k, unknown)
+    with pytest.raises(ValueError, match="'weights' must be 3"):
+        ImprovedClassifier(novelty_weights=(1.0,)).fit(*synthetic_clips(3, 4)[:2])
 
 
 def test_simulation_holds_out_each_class_in_each_fold():
@@ -227,3 +258,38 @@ def test_whole_clip_label_follows_the_dominant_motion(hdm05_open):
     )
     # Named from the whole clip, none of the 16 is a squat (measured); with trims 14 are.
     assert right >= 0.85 and right >= right_whole + 0.5, (right, right_whole, labels)
+
+
+# --- the portable model without squats --------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def hdm05_no_squats(real_db, data_dir, tmp_path_factory):
+    """The registry's improved model on the portable representation (``--representation
+    portable``) trained on the training actors' clips without squats, and the test actors'
+    clips."""
+    db = copy_db(real_db, tmp_path_factory.mktemp("open_set_portable"))
+    con = mocapdb.connect(db)
+    import_labels(con, data_dir / "hdm05" / "labels.csv", source="hdm05")
+    kind = METHODS["improved"]
+    model = kind.build(0, "portable")
+    ds = load_dataset(con, kind.representations(model), source="hdm05")
+    con.close()
+    (fold,) = folds("xsub", ds.labels, ds.subjects)
+    train = fold.train[ds.labels[fold.train] != "squat1Reps"]
+    model.fit(ds.subset(train), ds.labels[train], groups=ds.subjects[train])
+    return model, ds.subset(fold.test)
+
+
+def test_portable_model_ranks_unseen_squats_as_novel(hdm05_no_squats):
+    """Squats look like deposits to the nearest-clip distance and the margin, not to the
+    density: with the density counted twice the unseen squats rank above the known clips
+    (AUROC 0.93 in bench/openset.py, 0.88 with equal weights), and the known clips stay
+    right."""
+    model, test = hdm05_no_squats
+    assert model.novelty_.describe()["weights"] == list(DEFAULT_WEIGHTS)
+    a = model.predict_open(test)
+    squat = test.labels == "squat1Reps"
+    assert auroc(a.novelty, squat) >= 0.9
+    assert np.mean(a.best_labels[~squat] == test.labels[~squat]) >= 0.99
+    assert np.mean(a.labels[~squat] == test.labels[~squat]) >= 0.95
