@@ -127,7 +127,7 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
     reject_rate : float, default 0.05
         Share of held-out clips of *known* classes the novelty threshold rejects in the
         inner simulation (:class:`mocapdb.models.open_set.NoveltyRule`).
-    novelty_weights : tuple of 3 float, default (0.75, 0.75, 1.5)
+    novelty_weights : tuple of 3 float, default (1, 1, 1)
         Weights of the distance, margin and density in the novelty
         (:class:`mocapdb.models.open_set.NoveltyRule`).
     trim : sequence of float, default (0.0, 0.2)

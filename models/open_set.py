@@ -19,16 +19,15 @@ when its novelty exceeds the threshold: the ``1 - reject_rate`` quantile of thos
 clips' novelty, so about ``reject_rate`` of clips of known classes by new actors are
 rejected.
 
-The weights default to ``(0.75, 0.75, 1.5)``: density counts twice as much as each of the
-others (the sum stays 3, so novelty keeps the scale that ``trim_gain`` was set on). On the
-HDM05 open-set folds (``bench/openset.py``, portable model, seed 0) the unknown squats are
-what the equal weights miss: squats look like deposits to the nearest-clip distance (AUROC
-0.76 on their fold) and to the margin (0.75), but not to the density (0.98), and the equal
-sum ranks them at 0.88; with density doubled 0.93, and the mean AUROC over the 11 held-out
-classes goes from 0.982 to 0.987. These weights were chosen on those evaluation folds (the
-simulation cannot rank them: its unknowns were seen by the codebooks and are rejected
-either way, AUROC 0.992 for both), so that figure is optimistic; the threshold is still
-fitted on the training clips only.
+The weights default to equal, ``(1, 1, 1)``. A density counted twice, ``(0.75, 0.75, 1.5)``
+(the sum stays 3, so novelty keeps the scale that ``trim_gain`` was set on), did better on
+the HDM05 open-set folds (``bench/openset.py``, portable model, seed 0): unknown squats look
+like deposits to the nearest-clip distance (AUROC 0.76 on their fold) and to the margin
+(0.75) but not to the density (0.98); the equal sum ranks them at 0.88, the weighted one at
+0.93. But those weights were chosen by looking at the evaluation folds, and the simulation
+on training clips cannot rank weightings (its unknowns were seen by the codebooks and are
+rejected either way, AUROC 0.992 for both), so nothing that uses training data only picks
+them: they stay an option (``novelty_weights``), not the default.
 
 The simulation uses the training clips only (:func:`simulate_open_set`). In every inner fold
 (whole subjects held out where there are subjects) and for every class ``h`` in turn, an SVM
@@ -67,7 +66,7 @@ __all__ = [
 
 
 # Weights of z(distance), z(tanh(margin)), z(density) (see the module's docstring).
-DEFAULT_WEIGHTS = (0.75, 0.75, 1.5)
+DEFAULT_WEIGHTS = (1.0, 1.0, 1.0)
 # Reject rates whose thresholds a fitted rule also keeps (NoveltyRule.known_quantiles_).
 REPORTED_RATES = (0.025, 0.05, 0.075, 0.1, 0.15)
 
@@ -185,7 +184,7 @@ class NoveltyRule(BaseEstimator):
     ----------
     reject_rate : float, default 0.05
         Share of the simulation's known clips the threshold rejects, in (0, 1).
-    weights : tuple of 3 float, default (0.75, 0.75, 1.5)
+    weights : tuple of 3 float, default (1, 1, 1)
         Weights of z(distance), z(tanh(margin)) and z(density) in the novelty, each >= 0
         (see the module's docstring).
 

@@ -107,16 +107,15 @@ def test_novelty_rule_threshold_is_the_known_quantile():
 
 
 def test_novelty_weights_weigh_each_standardised_feature():
-    """novelty = w_d z(distance) - w_m z(tanh(margin)) - w_k z(density); the default counts
-    the density twice (sum 3, the scale trim_gain was set on); the rule keeps the thresholds
-    of other reject rates, the stored one among them."""
+    """novelty = w_d z(distance) - w_m z(tanh(margin)) - w_k z(density), equal weights by
+    default; the rule keeps the thresholds of other reject rates, the stored one among them."""
     rng = np.random.default_rng(3)
     d, m, k = rng.normal(0.3, 0.1, 300), rng.normal(1.0, 0.5, 300), rng.normal(-1.0, 0.4, 300)
     unknown = np.zeros(300, bool)
     unknown[:30] = True
     z = [(v - v[~unknown].mean()) / v[~unknown].std() for v in (d, np.tanh(m), k)]
-    assert DEFAULT_WEIGHTS == (0.75, 0.75, 1.5)
-    for w in (DEFAULT_WEIGHTS, (1.0, 1.0, 1.0), (0.0, 0.0, 1.0)):
+    assert DEFAULT_WEIGHTS == (1.0, 1.0, 1.0)
+    for w in (DEFAULT_WEIGHTS, (0.75, 0.75, 1.5), (0.0, 0.0, 1.0)):
         rule = NoveltyRule(0.05, weights=w).fit(d, m, k, unknown)
         want = w[0] * z[0] - w[1] * z[1] - w[2] * z[2]
         np.testing.assert_allclose(rule.score(d, m, k), want, atol=1e-9)
@@ -263,6 +262,10 @@ def test_whole_clip_label_follows_the_dominant_motion(hdm05_open):
 # --- the portable model without squats --------------------------------------------------------
 
 
+# An option of the rule: density counted twice (see models/open_set.py on why not default).
+DENSITY_TWICE = (0.75, 0.75, 1.5)
+
+
 @pytest.fixture(scope="module")
 def hdm05_no_squats(real_db, data_dir, tmp_path_factory):
     """The registry's improved model on the portable representation (``--representation
@@ -272,7 +275,7 @@ def hdm05_no_squats(real_db, data_dir, tmp_path_factory):
     con = mocapdb.connect(db)
     import_labels(con, data_dir / "hdm05" / "labels.csv", source="hdm05")
     kind = METHODS["improved"]
-    model = kind.build(0, "portable")
+    model = kind.build(0, "portable").set_params(novelty_weights=DENSITY_TWICE)
     ds = load_dataset(con, kind.representations(model), source="hdm05")
     con.close()
     (fold,) = folds("xsub", ds.labels, ds.subjects)
@@ -283,11 +286,11 @@ def hdm05_no_squats(real_db, data_dir, tmp_path_factory):
 
 def test_portable_model_ranks_unseen_squats_as_novel(hdm05_no_squats):
     """Squats look like deposits to the nearest-clip distance and the margin, not to the
-    density: with the density counted twice the unseen squats rank above the known clips
-    (AUROC 0.93 in bench/openset.py, 0.88 with equal weights), and the known clips stay
-    right."""
+    density: with the density counted twice (an option: the default is equal weights) the
+    unseen squats rank above the known clips (AUROC 0.93 in bench/openset.py, 0.88 with
+    equal weights), and the known clips stay right."""
     model, test = hdm05_no_squats
-    assert model.novelty_.describe()["weights"] == list(DEFAULT_WEIGHTS)
+    assert model.novelty_.describe()["weights"] == list(DENSITY_TWICE)
     a = model.predict_open(test)
     squat = test.labels == "squat1Reps"
     assert auroc(a.novelty, squat) >= 0.9
