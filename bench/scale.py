@@ -219,7 +219,7 @@ def main(argv=None):
     ap.add_argument("--work", type=Path, default=Path("/tmp/mocapdb-scale"))
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "scale.json")
     args = ap.parse_args(argv)
-    scales = [int(s) for s in args.scales.split(",")]
+    scales = [int(s) for s in args.scales.split(",") if s]  # "": the executor runs only
     labels = args.data / "hdm05" / "labels.csv"
     shutil.rmtree(args.work, ignore_errors=True)
     args.work.mkdir(parents=True)
@@ -250,6 +250,16 @@ def main(argv=None):
             shutil.rmtree(leftover) if leftover.is_dir() else leftover.unlink()
 
     rows = results["scales"]
+    if rows:
+        _growth_table(results, rows)
+    if not args.no_executors:
+        _executor_runs(args, labels, default, results)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(results, indent=2))
+    print(f"\nwrote {args.out}")
+
+
+def _growth_table(results, rows):
     steps = sorted({k for r in rows for k in r["from_empty"]["steps"]})
     clips = [r["clips"] for r in rows]
     growth = {
@@ -275,35 +285,32 @@ def main(argv=None):
     rss = [r["from_empty"]["rss_mb"] for r in rows]
     print(f"{'peak RSS MB':<16}" + "".join(f"{v:>10.0f}" for v in rss))
 
-    if not args.no_executors:
-        s = args.executors_at
-        src = args.work / f"exec-x{s}"
-        for k in range(s):
-            add_slice(args.data, src, k)
-        runs = {}
-        for name, extra in (
-            ("serial", ["--executor", "serial"]),
-            (f"processes({args.workers})", default),
-            (f"dask({args.workers})", ["--executor", "dask", "--workers", str(args.workers)]),
-        ):
-            db = args.work / f"exec-{name.split('(')[0]}.duckdb"
-            runs[name] = run_job(src, db, labels, extra)
-        results["executors"] = {"scale": s, "runs": runs}
-        base = runs["serial"]
-        print(f"\nExecutors at x{s}, from empty: seconds per step (speed-up over serial)")
-        names = list(runs)
-        print(f"{'step':<16}" + "".join(f"{n:>22}" for n in names))
-        for st in sorted({k for r in runs.values() for k in r["steps"]}) + ["total"]:
-            cells = []
-            for n in names:
-                v = runs[n]["wall_s"] if st == "total" else runs[n]["steps"].get(st, 0.0)
-                b = base["wall_s"] if st == "total" else base["steps"].get(st, 0.0)
-                cells.append(f"{v:.1f} ({b / v:.2f}x)" if v > 0 else "-")
-            print(f"{st:<16}" + "".join(f"{c:>22}" for c in cells))
 
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(results, indent=2))
-    print(f"\nwrote {args.out}")
+def _executor_runs(args, labels, default, results):
+    s = args.executors_at
+    src = args.work / f"exec-x{s}"
+    for k in range(s):
+        add_slice(args.data, src, k)
+    runs = {}
+    for name, extra in (
+        ("serial", ["--executor", "serial"]),
+        (f"processes({args.workers})", default),
+        (f"dask({args.workers})", ["--executor", "dask", "--workers", str(args.workers)]),
+    ):
+        db = args.work / f"exec-{name.split('(')[0]}.duckdb"
+        runs[name] = run_job(src, db, labels, extra)
+    results["executors"] = {"scale": s, "runs": runs}
+    base = runs["serial"]
+    print(f"\nExecutors at x{s}, from empty: seconds per step (speed-up over serial)")
+    names = list(runs)
+    print(f"{'step':<16}" + "".join(f"{n:>22}" for n in names))
+    for st in sorted({k for r in runs.values() for k in r["steps"]}) + ["total"]:
+        cells = []
+        for n in names:
+            v = runs[n]["wall_s"] if st == "total" else runs[n]["steps"].get(st, 0.0)
+            b = base["wall_s"] if st == "total" else base["steps"].get(st, 0.0)
+            cells.append(f"{v:.1f} ({b / v:.2f}x)" if v > 0 else "-")
+        print(f"{st:<16}" + "".join(f"{c:>22}" for c in cells))
 
 
 def _fmt(g):

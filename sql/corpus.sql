@@ -30,10 +30,6 @@ SELECT clip_id, subject FROM clips ORDER BY clip_id;
 -- (clip_id, subject) of a list of clips.
 SELECT clip_id, subject FROM clips WHERE clip_id IN (SELECT unnest($ids)) ORDER BY clip_id;
 
--- name: frames_of -> arrow
--- The raw poses of a list of clips, frames in order.
-SELECT clip_id, pose FROM frames WHERE clip_id IN (SELECT unnest($ids)) ORDER BY clip_id, frame;
-
 -- name: frame_files -> column
 -- The Parquet file of every committed clip (relative to the frames folder).
 SELECT frames_file FROM clips;

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import duckdb
 import numpy as np
-import pyarrow.compute as pc
+import pyarrow.parquet as pq
 
 from mocapdb.corpus import Corpus
 from mocapdb.errors import MocapdbError
@@ -134,29 +134,31 @@ def clip_subjects(corpus: Corpus, clip_ids=None) -> dict[str, str]:
 
 
 def load_frames(corpus: Corpus, clip_ids) -> dict[str, np.ndarray]:
-    """clip_id -> (n_frames, n_dofs) float64 raw values, frames in order."""
+    """clip_id -> (n_frames, n_dofs) float64 raw values, frames in order.
+
+    Each clip's own Parquet file is read by the path its row names (written frame 1..N in
+    order, one clip per file), not through the ``frames`` view: the view globs every file of
+    the corpus, which for a few clips of a large corpus costs more than reading them (and
+    would hold the database for it)."""
     clip_ids = list(clip_ids)
     if not clip_ids:
         return {}
-    table = corpus.q.corpus.frames_of(ids=clip_ids)
-    ids = table.column("clip_id").to_numpy(zero_copy_only=False)
-    missing = set(clip_ids) - set(ids)
+    files = {r[0]: r[1] for r in corpus.q.corpus.clip_files(clip_ids=clip_ids)}
+    out: dict[str, np.ndarray] = {}
+    missing = []
+    for clip_id in clip_ids:
+        path = corpus.frames_dir / files[clip_id] if clip_id in files else None
+        if path is None or not path.is_file():
+            missing.append(clip_id)
+            continue
+        pose = pq.read_table(path, columns=["pose"]).column("pose").combine_chunks()
+        flat = pose.flatten().to_numpy(zero_copy_only=False)
+        out[clip_id] = flat.reshape(len(pose), -1).astype(np.float64, copy=False)
     if missing:
         raise MocapdbError(
             f"no frames for clip(s) {', '.join(sorted(missing)[:5])} "
             "(is the frames folder beside the database?)"
         )
-    pose = table.column("pose").combine_chunks()
-    lengths = pc.list_value_length(pose).to_numpy(zero_copy_only=False)
-    flat = pose.flatten().to_numpy(zero_copy_only=False)
-    out: dict[str, np.ndarray] = {}
-    bounds = np.flatnonzero(ids[1:] != ids[:-1]) + 1
-    starts = np.concatenate(([0], bounds))
-    ends = np.concatenate((bounds, [len(ids)]))
-    offsets = np.concatenate(([0], np.cumsum(lengths)))
-    for a, b in zip(starts, ends, strict=True):
-        d = int(lengths[a])
-        out[str(ids[a])] = flat[offsets[a] : offsets[b]].reshape(b - a, d)
     return out
 
 
