@@ -9,7 +9,6 @@ Prints a table, writes bench/results/executors.json.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import tempfile
@@ -21,7 +20,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import environment  # noqa: E402
+from common import environment, write_json  # noqa: E402
 
 import mocapdb  # noqa: E402
 from mocapdb.pipeline.executors import Executor, ExecutorSpec  # noqa: E402
@@ -96,10 +95,7 @@ def main():
             f"{r['executor']:28s} {r['seconds']:7.1f} {r['frames_per_s']:9,.0f} "
             f"{r['speedup']:8.2f}x {r['same_rows']}"
         )
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"environment": environment(), "rows": rows}, indent=2))
-    print(f"wrote {out}")
+    write_json(args.out, {"environment": environment(), "rows": rows})
 
 
 if __name__ == "__main__":

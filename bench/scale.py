@@ -38,7 +38,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import environment  # noqa: E402
+from common import environment, write_json  # noqa: E402
 
 import mocapdb  # noqa: E402
 from mocapdb.errors import DatabaseLockedError  # noqa: E402
@@ -254,9 +254,7 @@ def main(argv=None):
         _growth_table(results, rows)
     if not args.no_executors:
         _executor_runs(args, labels, default, results)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(results, indent=2))
-    print(f"\nwrote {args.out}")
+    write_json(args.out, results)
 
 
 def _growth_table(results, rows):

@@ -16,7 +16,6 @@ each step's time includes the driver's commits. Prints a table, writes bench/res
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import tempfile
@@ -29,7 +28,7 @@ import numpy as np  # noqa: E402
 import psutil  # noqa: E402 (a dependency of dask.distributed)
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import environment  # noqa: E402
+from common import environment, write_json  # noqa: E402
 
 import mocapdb  # noqa: E402
 from mocapdb.pipeline.codebooks import FitParams, fit_codebooks  # noqa: E402
@@ -220,10 +219,7 @@ def main():
             f"{r['step']:9s} {r['executor']:26s} {r['seconds']:7.2f} {fps} "
             f"{r['speedup']:8.2f}x {r['driver_cpu_s']:10.2f} {r['workers_cpu_s']:10.2f} {same_rows}"
         )
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"environment": environment(), "rows": rows}, indent=2))
-    print(f"wrote {out}")
+    write_json(args.out, {"environment": environment(), "rows": rows})
 
 
 if __name__ == "__main__":

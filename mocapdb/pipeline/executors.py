@@ -24,6 +24,7 @@ import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 from mocapdb.errors import MocapdbError
@@ -104,21 +105,13 @@ class Executor:
         if self._processes(len(tasks)) is not None:
             # Fewer, larger pickles: a worker takes several clips at a time.
             chunk = max(1, len(tasks) // (4 * self.spec.n_workers))
-            try:
+            with _worker_deaths():
                 yield from self._pool.map(fn, tasks, chunksize=chunk)
-            except BrokenProcessPool as e:
-                raise _worker_lost("a worker process died") from e
         elif self._client is not None:
             futures = self._client.map(fn, tasks, pure=False)
             for future in futures:
-                try:
+                with _worker_deaths():
                     result = future.result()
-                except Exception as e:
-                    # Dask re-runs the tasks of a lost worker elsewhere; KilledWorker is
-                    # what it raises when one task has taken several workers down with it.
-                    if type(e).__name__ != "KilledWorker":
-                        raise
-                    raise _worker_lost(f"Dask workers died running a task ({e})") from e
                 yield result
         else:
             yield from map(fn, tasks)
@@ -137,17 +130,11 @@ class Executor:
         if self._processes(len(tasks)) is not None:
             # Small chunks: the batch ends only when its slowest chunk does.
             chunk = max(1, len(tasks) // (8 * self.spec.n_workers))
-            try:
+            with _worker_deaths():
                 return list(self._pool.map(fn, tasks, chunksize=chunk))
-            except BrokenProcessPool as e:
-                raise _worker_lost("a worker process died") from e
         if self._client is not None:
-            try:
+            with _worker_deaths():
                 return self._client.gather(self._client.map(fn, tasks, pure=False))
-            except Exception as e:
-                if type(e).__name__ != "KilledWorker":
-                    raise
-                raise _worker_lost(f"Dask workers died running a task ({e})") from e
         return [fn(t) for t in tasks]
 
 
@@ -180,13 +167,25 @@ def _exit_with_driver(driver_pid: int) -> None:
     threading.Thread(target=watch, daemon=True, name="exit-with-driver").start()
 
 
-def _worker_lost(what: str) -> MocapdbError:
-    # The driver commits every few results, so nothing committed is lost and a worker
-    # never writes the database: running the command again finishes the work.
-    return MocapdbError(
-        f"{what} (killed, or out of memory?): the work committed so far is kept; run the "
-        "command again to finish"
+@contextmanager
+def _worker_deaths():
+    """A worker that died, as one clear error. The driver commits every few results, so
+    nothing committed is lost and a worker never writes the database: running the command
+    again finishes the work."""
+    hint = (
+        "(killed, or out of memory?): the work committed so far is kept; run the command "
+        "again to finish"
     )
+    try:
+        yield
+    except BrokenProcessPool as e:
+        raise MocapdbError(f"a worker process died {hint}") from e
+    except Exception as e:
+        # Dask re-runs the tasks of a lost worker elsewhere; KilledWorker is what it raises
+        # when one task has taken several workers down with it.
+        if type(e).__name__ != "KilledWorker":
+            raise
+        raise MocapdbError(f"Dask workers died running a task ({e}) {hint}") from e
 
 
 def _dask_client(spec: ExecutorSpec):
