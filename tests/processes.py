@@ -2,7 +2,7 @@
 
 A fixed sleep before ``kill -9`` proves nothing on a busy machine (the process may not have
 started, or may have finished). These helpers wait for evidence that the work is under way
-(files written, a step line printed), then kill after a further random delay.
+(files written, rows committed, a step line printed), then kill after a further random delay.
 """
 
 from __future__ import annotations
@@ -47,13 +47,18 @@ def kill_when(
     return killed, lines
 
 
-def files_at_least(folder, pattern: str, n: int) -> Callable[[list[str]], bool]:
-    """Evidence: at least ``n`` files matching ``pattern`` under ``folder``."""
+def rows_at_least(db: Path, table: str, n: int) -> Callable[[list[str]], bool]:
+    """Evidence: at least ``n`` rows committed in ``table`` of the database file ``db``
+    (opened read-only between the writer's commits; a locked moment counts as not yet)."""
+    import duckdb
 
     def ready(_lines):
+        if not db.exists():
+            return False
         try:
-            return folder.is_dir() and sum(1 for _ in folder.glob(pattern)) >= n
-        except OSError:  # a folder swept or renamed while it was being listed
+            with duckdb.connect(str(db), read_only=True) as con:
+                return con.execute(f"SELECT count(*) FROM {table}").fetchone()[0] >= n
+        except duckdb.Error:  # locked by the writer's commit, or the table not made yet
             return False
 
     return ready

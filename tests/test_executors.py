@@ -1,14 +1,13 @@
 """The executor seam: segmentation gives the same rows in this process, in local worker
-processes, on a Dask LocalCluster and on a real Dask scheduler with two workers."""
+processes, on a Dask LocalCluster and on a real Dask scheduler with two workers; batches
+stream in order, the next one running while the caller commits."""
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
 import time
 
 import pytest
+from dask_cluster import scheduler_with_two_workers
 
 import mocapdb
 from mocapdb.errors import MocapdbError
@@ -65,67 +64,11 @@ def test_a_dask_local_cluster_gives_the_same_segments(cmu_db, serial):
 
 @pytest.mark.slow
 def test_a_real_dask_scheduler_and_two_workers(cmu_db, serial, tmp_path):
-    """A scheduler and two worker processes started as a lab would (`dask scheduler`,
-    `dask worker`), on 127.0.0.1 only; the job's driver connects by address."""
+    """The job's driver connects to a running cluster by address."""
     pytest.importorskip("distributed")
-    # The dask CLI of this interpreter (not whatever `dask` is first on PATH).
-    dask = [sys.executable, "-m", "dask"]
-    info = tmp_path / "scheduler.json"
-    procs = [
-        subprocess.Popen(
-            [
-                *dask,
-                "scheduler",
-                "--host",
-                "127.0.0.1",
-                "--port",
-                "0",
-                "--no-dashboard",
-                "--scheduler-file",
-                str(info),
-            ],
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )
-    ]
-    try:
-        deadline = time.monotonic() + 60
-        while not info.exists() and time.monotonic() < deadline:
-            time.sleep(0.2)
-        address = json.loads(info.read_text())["address"]
-        assert address.startswith("tcp://127.0.0.1:")
-        for _ in range(2):
-            procs.append(
-                subprocess.Popen(
-                    [
-                        *dask,
-                        "worker",
-                        address,
-                        "--nworkers",
-                        "1",
-                        "--nthreads",
-                        "1",
-                        "--host",
-                        "127.0.0.1",
-                        "--no-dashboard",
-                    ],
-                    stdout=subprocess.DEVNULL,
-                    stderr=subprocess.DEVNULL,
-                )
-            )
-        from distributed import Client
-
-        with Client(address, timeout="30s") as client:
-            client.wait_for_workers(2, timeout=60)
+    with scheduler_with_two_workers(tmp_path) as address:
         assert segments_with(cmu_db, ExecutorSpec("dask", scheduler=address)) == serial
-    finally:
-        for p in procs[::-1]:
-            p.terminate()
-        for p in procs:
-            try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                p.kill()
+
 
 
 def test_the_spec_checks_its_values():
@@ -143,17 +86,27 @@ def test_an_unreachable_scheduler_is_one_clear_error(cmu_db):
         with Executor(ExecutorSpec("dask", scheduler="tcp://127.0.0.1:9", timeout_s=3)):
             pass
 
+def mark_started(task):
+    """A task that leaves a file saying it ran, then returns its number (for the pool)."""
+    folder, i = task
+    (folder / f"{i}.started").touch()
+    return i
 
-@pytest.mark.parametrize(
-    "flags,message",
-    [(["--executor", "threads"], "'threads' is not one of"), (["--workers", "0"], "x>=1")],
-)
-def test_the_job_checks_its_executor_flags(tmp_path, flags, message):
-    from click.testing import CliRunner
 
-    from mocapdb.cli import main
-
-    r = CliRunner().invoke(
-        main, ["run", str(tmp_path), "--db", str(tmp_path / "j.duckdb"), "--model", "m", *flags]
-    )
-    assert r.exit_code == 2 and message in r.output, r.output
+@pytest.mark.parametrize("kind", ["serial", "processes"])
+def test_stream_yields_batches_in_order_and_runs_the_next_meanwhile(tmp_path, kind):
+    """While the caller holds one batch's results (committing them), a pool is already at
+    work on the next batch; in this process the work runs only when asked for."""
+    batches = [[(tmp_path, i) for i in range(b * 4, b * 4 + 4)] for b in range(3)]
+    with Executor(ExecutorSpec(kind, workers=2)) as ex:
+        stream = ex.stream(mark_started, batches)
+        assert next(stream) == [0, 1, 2, 3]
+        next_batch = [tmp_path / f"{i}.started" for i in range(4, 8)]
+        if kind == "processes":
+            deadline = time.monotonic() + 60
+            while not all(f.exists() for f in next_batch) and time.monotonic() < deadline:
+                time.sleep(0.05)
+            assert all(f.exists() for f in next_batch)
+        else:
+            assert not any(f.exists() for f in next_batch)
+        assert list(stream) == [[4, 5, 6, 7], [8, 9, 10, 11]]

@@ -8,11 +8,11 @@ import duckdb
 import numpy as np
 import pytest
 from factories import SkeletonSpec, amc_text, asf_text, random_frames, write, write_clip
-from processes import files_at_least, kill_when
+from processes import kill_when, rows_at_least
 
 import mocapdb
 from mocapdb.errors import DatabaseLockedError
-from mocapdb.pipeline.ingest import ingest
+from mocapdb.pipeline.ingest import BATCH, ingest
 from mocapdb.pipeline.label_sets import import_labels
 
 
@@ -226,14 +226,14 @@ def test_orphan_parquet_files_are_invisible_and_swept(corpus, dbfile):
 def test_kill_minus_9_mid_ingest_then_rerun(data_dir, tmp_path):
     db = tmp_path / "k.duckdb"
     cmd = [sys.executable, "-m", "mocapdb", "ingest", str(data_dir), "--db", str(db), "-q"]
-    frames = tmp_path / "k.duckdb.frames"
     killed_with_partial = 0
-    # Clips are committed 64 at a time, after their Parquet files: once 70+ files exist a
-    # batch is committed, and the kill lands at a random moment after that.
-    for seed, n_files in enumerate((70, 200)):
-        killed, _ = kill_when(
-            cmd, files_at_least(frames, "subject=*/*.parquet", n_files), extra_s=0.3, seed=seed
-        )
+    # Clips are committed BATCH files at a time, so the 432 files take 4 commits: kill at
+    # a random moment after the run's first commit (the second run starts from what the
+    # first left, its own first commit adds a batch).
+    assert 432 > 3 * BATCH
+    n_clips = 0
+    for seed in range(2):
+        killed, _ = kill_when(cmd, rows_at_least(db, "clips", n_clips + 1), extra_s=0.3, seed=seed)
         con = mocapdb.connect(db)
         n_clips = counts(con)[0]
         assert_consistent(con)

@@ -1,5 +1,6 @@
-"""Ingest, encode and label through the executor seam: serial, two local processes and a
-Dask LocalCluster of two workers give the same tables, byte for byte, on a small real corpus
+"""Ingest, encode and label through the executor seam: serial, two local processes, a
+Dask LocalCluster of two workers and a real Dask scheduler with two worker processes give
+the same tables, byte for byte, on a small real corpus
 (HDM05 and CMU clips, BVH files) and on synthetic files that exercise the ingest's rules
 (a new subject's bone order, bad files, a clip id met twice, re-runs)."""
 
@@ -8,6 +9,7 @@ from __future__ import annotations
 import hashlib
 
 import pytest
+from dask_cluster import scheduler_with_two_workers
 from factories import SkeletonSpec, amc_text, random_frames, write, write_clip
 
 import mocapdb
@@ -26,14 +28,17 @@ KINDS = {
 
 
 @pytest.fixture(scope="module")
-def executors():
-    """One started executor of each kind, shared by the module's tests (a LocalCluster takes
-    seconds to start)."""
+def executors(tmp_path_factory):
+    """One started executor of each kind, shared by the module's tests (a cluster takes
+    seconds to start): serial, two processes, a LocalCluster, and a real scheduler with two
+    workers that the driver reaches by address, as on a lab's cluster."""
     pytest.importorskip("distributed")
-    started = {k: Executor(spec).__enter__() for k, spec in KINDS.items()}
-    yield started
-    for ex in started.values():
-        ex.__exit__(None, None, None)
+    with scheduler_with_two_workers(tmp_path_factory.mktemp("dask")) as address:
+        specs = KINDS | {"scheduler": ExecutorSpec("dask", scheduler=address)}
+        started = {k: Executor(spec).__enter__() for k, spec in specs.items()}
+        yield started
+        for ex in started.values():
+            ex.__exit__(None, None, None)
 
 
 def small_corpus(data_dir):
@@ -88,13 +93,13 @@ def ingest_with(tmp_path, kind, executors, paths, **kw):
 
 def test_a_real_corpus_ingests_to_the_same_tables_on_every_executor(tmp_path, data_dir, executors):
     files = small_corpus(data_dir)
-    got = {k: ingest_with(tmp_path, k, executors, files) for k in KINDS}
+    got = {k: ingest_with(tmp_path, k, executors, files) for k in executors}
     report, serial = got["serial"]
     assert report.ok and len(report.ingested) == 14, report.failed
     subjects = set(serial["bone_order"])
     assert subjects >= {"bd", "mm", "02", "07"}, subjects
     assert sum(s.startswith("bvh-") for s in subjects) >= 1, subjects
-    for kind in ("processes", "dask"):
+    for kind in ("processes", "dask", "scheduler"):
         r, t = got[kind]
         assert (r.ingested, r.failed, r.frames) == (report.ingested, [], report.frames)
         assert t == serial, kind
@@ -126,7 +131,7 @@ def test_the_ingest_rules_hold_on_every_executor(tmp_path, executors):
     paths = rule_files(tmp_path / "data")
     limits = ReadLimits(max_frames=8)
     got = {}
-    for kind in KINDS:
+    for kind in executors:
         report, t = ingest_with(tmp_path, kind, executors, paths, limits=limits)
         got[kind] = ([sorted(x) for x in (report.ingested, report.replaced)], report.failed, t)
     (ingested, replaced), failed, serial = got["serial"]
@@ -135,7 +140,7 @@ def test_the_ingest_rules_hold_on_every_executor(tmp_path, executors):
     assert reasons[0].startswith("05_01.amc") and "is also the file" in reasons[1]
     assert "more than 8 frames" in reasons[2] and len(reasons) == 3
     assert serial["bone_order"]["05"] == SkeletonSpec().amc_order()[::-1]
-    for kind in ("processes", "dask"):
+    for kind in ("processes", "dask", "scheduler"):
         assert got[kind] == got["serial"], kind
 
 
@@ -217,7 +222,7 @@ def test_encode_and_label_give_the_same_rows_on_every_executor(labelled_db, exec
         n_frames = con.execute("SELECT sum(n_frames) FROM clips").fetchall()[0][0]
         assert len(serial[0]["frame_codes"]) == n_parts * n_frames
         assert len(serial[1]["predictions"]) == len(clips)
-        for kind in ("processes", "dask"):
+        for kind in ("processes", "dask", "scheduler"):
             assert got[kind] == serial, kind
     finally:
         con.close()

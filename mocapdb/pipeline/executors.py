@@ -16,11 +16,13 @@ driver writes, in short transactions.
 
 from __future__ import annotations
 
+import itertools
 import multiprocessing
 import os
 import sys
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -117,25 +119,45 @@ class Executor:
             yield from map(fn, tasks)
 
     def map_batches(self, fn: Callable, tasks: Iterable, size: int) -> Iterator[tuple[list, list]]:
-        """(tasks, results) of each run of ``size`` tasks, in task order. Every result of a
-        batch is computed before it is yielded and the next batch starts only when the
-        caller asks for it, so the caller's commit never overlaps running workers (the
-        database can be released between batches)."""
+        """(tasks, results) of each run of ``size`` tasks, in task order."""
         tasks = list(tasks)
-        for i in range(0, len(tasks), size):
-            batch = tasks[i : i + size]
-            yield batch, self._gather(fn, batch)
+        batches = [tasks[i : i + size] for i in range(0, len(tasks), size)]
+        yield from zip(batches, self.stream(fn, batches), strict=True)
 
-    def _gather(self, fn: Callable, tasks: list) -> list:
+    def stream(self, fn: Callable, batches: Iterable[list]) -> Iterator[list]:
+        """Every result of each batch, batch after batch. All of a batch is computed before
+        it is yielded; on a pool or a cluster the next batch is already running meanwhile,
+        so the caller's commit of one batch overlaps the work on the next (workers never
+        touch the database, so the driver may release it between batches) instead of
+        leaving the workers idle at every batch's end."""
+        pending: deque[Callable[[], list]] = deque()
+        batches = iter(batches)
+        with _worker_deaths():
+            for batch in itertools.islice(batches, 2):  # the one to yield and the next
+                pending.append(self._submit(fn, list(batch)))
+        while pending:
+            with _worker_deaths():
+                results = pending.popleft()()
+                for batch in itertools.islice(batches, 1):
+                    pending.append(self._submit(fn, list(batch)))
+            yield results
+
+    def _submit(self, fn: Callable, tasks: list) -> Callable[[], list]:
+        """Start ``fn`` over ``tasks`` where the executor runs work; returns the call that
+        waits for the results (in this process the work itself, run when asked)."""
         if self._processes(len(tasks)) is not None:
             # Small chunks: the batch ends only when its slowest chunk does.
             chunk = max(1, len(tasks) // (8 * self.spec.n_workers))
-            with _worker_deaths():
-                return list(self._pool.map(fn, tasks, chunksize=chunk))
+            results = self._pool.map(fn, tasks, chunksize=chunk)  # submitted here
+            return lambda: list(results)
         if self._client is not None:
-            with _worker_deaths():
-                return self._client.gather(self._client.map(fn, tasks, pure=False))
-        return [fn(t) for t in tasks]
+            futures = self._client.map(fn, tasks, pure=False)
+            return lambda: self._client.gather(futures)
+        return lambda: [fn(t) for t in tasks]
+
+    def _gather(self, fn: Callable, tasks: list) -> list:
+        with _worker_deaths():
+            return self._submit(fn, tasks)()
 
 
 # One BLAS thread per worker: the pool already has a process per core, and OpenBLAS's own

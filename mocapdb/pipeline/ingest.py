@@ -32,6 +32,7 @@ from mocapdb.pipeline.ingest_tasks import (
     Subject,
     fps_of_frame_time,
     mismatch,
+    new_subject_rows,
     parse_file,
     sha256_of,
 )
@@ -39,8 +40,9 @@ from mocapdb.pipeline.ingest_tasks import (
 __all__ = ["BATCH", "IngestReport", "fps_of_frame_time", "ingest", "sha256_of"]
 
 # Files parsed per transaction: big enough to amortise DuckDB's per-statement cost and the
-# executor's per-batch start, small enough that a killed run redoes little.
-BATCH = 64
+# reopening of the file after each commit (~50 ms), small enough that a killed run redoes
+# little (a second or two of parsing).
+BATCH = 128
 
 
 @dataclass
@@ -147,14 +149,17 @@ class _Run:
         self.root = db.frames_dir
         self.known = {r[0]: _Known(*r[1:]) for r in db.q.ingest.clip_state()}
         self.subjects = {s: Subject(h, tuple(o), f) for s, h, o, f in db.q.ingest.stored_subjects()}
+        self.rows_asked: set[str] = set()  # new subjects whose first file returns its rows
 
     def run(self, sources: list[ClipSource], executor: Executor) -> None:
         jobs = [self._job(src) for src in sources]
         if any(j.task is not None for j in jobs):
             self.db.release()  # workers parse files: readers may open the database meanwhile
-        for batch in _batches(jobs, BATCH):
+        batches = list(_batches(jobs, BATCH))
+        parsed = executor.stream(parse_file, ([j.task for j in b if j.task] for b in batches))
+        for batch, results in zip(batches, parsed, strict=True):
             tasks = [j.task for j in batch if j.task is not None]
-            by_job = iter(executor.gather(parse_file, tasks))
+            by_job = iter(results)
             out, redo = _Out(), []
             for job in batch:
                 res = next(by_job) if job.task is not None else None
@@ -200,7 +205,10 @@ class _Run:
             known_frames=same.frames_file if same else None,
             subject=self.subjects.get(src.subject) if src.format != "bvh" else None,
             refuse=refuse,
+            skeleton_rows=src.subject not in self.rows_asked,
         )
+        if src.format != "bvh" and task.subject is None:
+            self.rows_asked.add(src.subject)
         return _Job(src, stat, old, task)
 
     def _resolve(self, job: _Job, res: Parsed | None, out: _Out, redo: list | None) -> None:
@@ -229,6 +237,14 @@ class _Run:
         if res.error is not None:
             out.fail(*res.error)
             return
+        if res.skeleton is None and _new_subject(job, self.subjects):
+            # The first good file of a new subject, parsed without its rows (the file asked
+            # for them could not go in): build them here, from its ASF.
+            try:
+                res = dataclasses.replace(res, skeleton=new_subject_rows(src, res, self.limits))
+            except ParseError as err:
+                out.fail(err.path, err.line, err.reason)
+                return
         if res.skeleton is not None:
             if res.subject in self.subjects:
                 res = _without_skeleton(res)
@@ -310,6 +326,11 @@ def _batches(jobs: list[_Job], size: int):
             batch, n = [], 0
     if batch:
         yield batch
+
+
+def _new_subject(job: _Job, subjects: dict) -> bool:
+    """Whether ``job`` is an AMC file of a subject not stored nor decided yet."""
+    return job.src.format != "bvh" and job.task.subject is None and job.src.subject not in subjects
 
 
 def _with_subject(task: ParseTask, subject: Subject) -> ParseTask:

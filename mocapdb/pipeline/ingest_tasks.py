@@ -57,6 +57,9 @@ class ParseTask:
     # this file's own bone order, its skeleton rows returned.
     subject: Subject | None = None
     refuse: str | None = None  # why the file may not go in, reported after it was hashed
+    # Whether to return a new subject's skeleton rows: asked of its first file only (the
+    # driver asks again, in file order, if that one cannot go in).
+    skeleton_rows: bool = True
 
 
 @dataclass(frozen=True)
@@ -120,9 +123,18 @@ def _read_amc(src: ClipSource, task: ParseTask, seen: dict):
         raise ParseError(src.amc, None, mismatch(src, known))
     order = None if known is None else known.bone_order
     motion = read_amc(src.amc, skeleton, bone_order=order, limits=task.limits)
-    if known is not None:
+    if known is not None or not task.skeleton_rows:
         return motion, None, seen
-    return motion, skeleton_rows(src.subject, skeleton, _hash(src.asf), motion.bone_order), seen
+    rows = _skeleton_rows(src.subject, src.asf, task.limits, _stat_key(src.asf), motion.bone_order)
+    return motion, rows, seen
+
+
+def new_subject_rows(src: ClipSource, parsed: Parsed, limits: ReadLimits) -> dict:
+    """The skeleton rows of ``parsed``'s new subject, for a file parsed without them."""
+    rows = _skeleton_rows(src.subject, src.asf, limits, _stat_key(src.asf), parsed.bone_order)
+    if rows["skeletons"][0]["content_hash"] != parsed.content_hash:
+        raise ParseError(src.amc, None, f"its skeleton {src.asf} changed while it was read")
+    return rows
 
 
 def mismatch(src: ClipSource, known: Subject) -> str:
@@ -137,6 +149,14 @@ def _asf(path: Path, limits: ReadLimits, *stat_key) -> Skeleton:
     # Parsed once per worker for all of a subject's files; the file's stats are in the key,
     # so an edited ASF is read again (a serial executor keeps this cache across runs).
     return read_asf(path, limits=limits)
+
+
+@functools.lru_cache(maxsize=64)
+def _skeleton_rows(subject: str, asf: Path, limits: ReadLimits, stat_key, bone_order) -> dict:
+    # Until the driver has decided a new subject, every one of its files returns the rows
+    # (the first good one's are kept): built and the ASF hashed once per worker, not per file.
+    # The rows are never modified, so the cached dicts may be shared.
+    return skeleton_rows(subject, _asf(asf, limits, *stat_key), _hash(asf), bone_order)
 
 
 def _stat_key(path: Path):
@@ -167,8 +187,24 @@ def _read_bvh(src: ClipSource, sha: str, limits: ReadLimits):
     order = tuple(dict.fromkeys(name for name, _ in layout))
     values = np.ascontiguousarray(bvh.values[:, perm])
     motion = Motion(path=str(src.amc), values=values, bone_order=order, angle_unit="deg")
-    rows = bvh_skeleton_rows(subject, skeleton, sha)
+    rows = _bvh_rows(subject, skeleton, sha)
     return src, motion, rows, {"content_hash": skeleton.content_hash(), "stored_from": str(src.amc)}
+
+
+_BVH_ROWS: dict[str, dict] = {}  # skeleton content hash -> rows (a worker meets few rigs)
+
+
+def _bvh_rows(subject: str, skeleton, sha: str) -> dict:
+    """The rows of a BVH file's skeleton, built once per hierarchy (they depend on nothing
+    else but the file's path and hash, patched in)."""
+    key = skeleton.content_hash()
+    if key not in _BVH_ROWS:
+        if len(_BVH_ROWS) >= 64:
+            _BVH_ROWS.clear()
+        _BVH_ROWS[key] = bvh_skeleton_rows(subject, skeleton, sha)
+    rows = _BVH_ROWS[key]
+    own = rows["skeletons"][0] | {"source_path": skeleton.path, "sha256": sha}
+    return rows | {"skeletons": [own]}
 
 
 def fps_of_frame_time(frame_time: float) -> float:
