@@ -311,7 +311,9 @@ def encode_greedy(tree: TSVQTree, X, level: int | None = None) -> np.ndarray:
         ``codes >> (level - m)`` (prefix property).
     """
     level = tree.depth if level is None else _check_level(tree, level)
-    X = _as_vectors(X, tree.dim)
+    # A column slice of wider frames is read in place: each block is copied (centred) into
+    # the scratch buffer anyway.
+    X = _as_vectors(X, tree.dim, contiguous=False)
     codes = np.zeros(len(X), dtype=np.int64)
     root = tree.centroids[0][0]
     # Scratch reused by every block and level: fresh arrays per level cost page faults and
@@ -593,13 +595,16 @@ def _reseed(children, empty, first_empty, XT, node, mean) -> None:
 # --- validation -------------------------------------------------------------------------
 
 
-def _as_vectors(X, dim: int | None = None) -> np.ndarray:
+def _as_vectors(X, dim: int | None = None, *, contiguous: bool = True) -> np.ndarray:
     X = np.asarray(X)
     if X.ndim != 2:
         raise ValueError(f"'X' must be a 2-D array of shape (n, d) (got {X.ndim}-D)")
     if not (np.issubdtype(X.dtype, np.floating) or np.issubdtype(X.dtype, np.integer)):
         raise ValueError(f"'X' must hold real numbers (got dtype {X.dtype})")
-    X = np.ascontiguousarray(X, dtype=np.float32)
+    if contiguous:
+        X = np.ascontiguousarray(X, dtype=np.float32)
+    else:
+        X = X.astype(np.float32, copy=False)
     if dim is not None and X.shape[1] != dim:
         raise ValueError(
             f"'X' must have {dim} columns, the codebook's dimension (got {X.shape[1]})"

@@ -26,7 +26,42 @@ from sklearn.base import BaseEstimator
 from sklearn.utils import check_random_state
 from sklearn.utils.validation import check_is_fitted
 
-__all__ = ["CodebookEncoder", "histograms", "motion_strings"]
+__all__ = ["CodebookEncoder", "FrameStack", "histograms", "motion_strings"]
+
+
+class FrameStack:
+    """Every clip's frames of a representation, stacked once and shared.
+
+    An improved model fits and applies several codebook sets per representation; each used to
+    concatenate the clips' frames and copy its part's columns out of them again (on HDM05
+    cross-subject about as much CPU as its greedy descent). A stack is made per clip set and
+    handed to :meth:`CodebookEncoder.fit` and :meth:`CodebookEncoder.transform`.
+
+    Parameters
+    ----------
+    X : ClipSet or Dataset
+
+    Examples
+    --------
+    >>> from mocapdb.models.clips import ClipSet
+    >>> stack = FrameStack(ClipSet.from_arrays([np.zeros((5, 2)), np.ones((3, 2))], ["a", "b"]))
+    >>> frames, lengths = stack("raw")
+    >>> frames.shape, lengths.tolist()
+    ((8, 2), [5, 3])
+    """
+
+    def __init__(self, X):
+        self.X = as_clipset(X)
+        self._stacks: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+
+    def __call__(self, representation: str) -> tuple[np.ndarray, np.ndarray]:
+        """(frames (n_frames_total, n_columns), frames per clip (n_clips,) int64)."""
+        if representation not in self._stacks:
+            clips = self.X.clips(representation)
+            lengths = np.array([len(c) for c in clips], dtype=np.int64)
+            frames = np.concatenate(clips) if clips else np.zeros((0, 0), dtype=np.float32)
+            self._stacks[representation] = frames, lengths
+        return self._stacks[representation]
 
 
 class CodebookEncoder(BaseEstimator):
@@ -94,7 +129,7 @@ class CodebookEncoder(BaseEstimator):
         self.n_iter = n_iter
         self.random_state = random_state
 
-    def fit(self, X, y=None, clip_ids=None):
+    def fit(self, X, y=None, clip_ids=None, stack=None):
         """Fit one tree per part on the frames of the clips in ``X``; ``y`` is ignored.
 
         Parameters
@@ -104,6 +139,8 @@ class CodebookEncoder(BaseEstimator):
         y : ignored
         clip_ids : array-like, optional
             Overrides ``X.clip_ids`` in ``fit_log_``.
+        stack : FrameStack, optional
+            ``FrameStack(X)``, shared with other encoders of the same clips.
         """
         X = as_clipset(X, clip_ids)
         parts = _check_parts(self.parts)
@@ -113,10 +150,15 @@ class CodebookEncoder(BaseEstimator):
         )
         _check_int("subsample", self.subsample, 1)
         rng = check_random_state(self.random_state)
-        clips = X.clips(self.representation)
-        if not clips:
+        frames, lengths = (stack or FrameStack(X))(self.representation)
+        if not len(lengths):
             raise ValueError("'X' must hold at least 1 clip to fit codebooks (got 0)")
-        frames = np.concatenate(clips)
+        if not len(frames[:: self.subsample]):
+            raise ValueError(
+                f"'X' must have at least 1 frame after subsample={self.subsample} (got 0)"
+            )
+        # Rows picked before columns: each part copies a quarter of the frames, not all.
+        frames = frames[:: self.subsample]
         # One seed per part drawn in a fixed order, so adding a part leaves the others alone.
         seeds = rng.randint(0, 2**31 - 1, size=len(parts))
         self.trees_, self.depths_, self.columns_, self.fit_log_ = {}, {}, {}, []
@@ -124,19 +166,21 @@ class CodebookEncoder(BaseEstimator):
             cols = X.part_columns(self.representation, part)
             d = depth if part == FULL_BODY else part_depth
             self.trees_[part] = fit_tsvq(
-                frames[:, cols],
-                d,
-                n_iter=self.n_iter,
-                subsample=self.subsample,
-                random_state=int(seed),
+                frames[:, _columns(cols)], d, n_iter=self.n_iter, random_state=int(seed)
             )
             self.depths_[part] = d
             self.columns_[part] = cols
             self.fit_log_.append((f"codebook {self.representation}/{part}", X.clip_ids.copy()))
         return self
 
-    def transform(self, X) -> dict[str, list[np.ndarray]]:
+    def transform(self, X, stack=None) -> dict[str, list[np.ndarray]]:
         """Deepest greedy codes of every frame, per part.
+
+        Parameters
+        ----------
+        X : ClipSet or Dataset
+        stack : FrameStack, optional
+            ``FrameStack(X)``, shared with other encoders of the same clips.
 
         Returns
         -------
@@ -145,15 +189,13 @@ class CodebookEncoder(BaseEstimator):
             ``[0, 2**depths_[part])``.
         """
         check_is_fitted(self, "trees_")
-        X = as_clipset(X)
-        clips = X.clips(self.representation)
-        if not clips:
-            return {part: [] for part in self.trees_}
         # One encoder call over all frames: the per-call overhead dominates short clips.
-        frames = np.concatenate(clips)
-        splits = np.cumsum([len(c) for c in clips])[:-1]
+        frames, lengths = (stack or FrameStack(X))(self.representation)
+        if not len(lengths):
+            return {part: [] for part in self.trees_}
+        splits = np.cumsum(lengths)[:-1]
         return {
-            part: np.split(encode_greedy(tree, frames[:, self.columns_[part]]), splits)
+            part: np.split(encode_greedy(tree, frames[:, _columns(self.columns_[part])]), splits)
             for part, tree in self.trees_.items()
         }
 
@@ -237,6 +279,15 @@ def histograms(
             rows.append(h / max(len(c), 1))
         blocks.append(np.array(rows, dtype=np.float64).reshape(-1, bins))
     return np.concatenate(blocks, axis=1)
+
+
+def _columns(mask: np.ndarray):
+    """A part's columns as a slice when they are one run (a view, not a copy), else the
+    boolean mask itself."""
+    idx = np.flatnonzero(mask)
+    if len(idx) and idx[-1] - idx[0] + 1 == len(idx):
+        return slice(int(idx[0]), int(idx[-1]) + 1)
+    return mask
 
 
 def _check_parts(parts) -> tuple[str, ...]:

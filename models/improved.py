@@ -46,7 +46,7 @@ from mocapdb.kernels.features import Representation
 from mocapdb.models.calibration import METHODS as CALIBRATIONS
 from mocapdb.models.calibration import ConfidenceCalibrator
 from mocapdb.models.clips import BODY_PARTS, as_clipset
-from mocapdb.models.codebook_encoder import CodebookEncoder
+from mocapdb.models.codebook_encoder import CodebookEncoder, FrameStack
 from mocapdb.models.dominant import TRIM, slice_clips, trim_ranges
 from mocapdb.models.folds import FitLog, search_folds
 from mocapdb.models.method_b import PoseHistogramSVM
@@ -241,12 +241,13 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
         NoveltyRule(self.reject_rate, self.novelty_weights)._signed_weights()  # raises too
         return [tuple(int(L) for L in s) for s in sets]
 
-    def _encode(self, X) -> list[dict[str, np.ndarray]]:
+    def _encode(self, X, stack=None) -> list[dict[str, np.ndarray]]:
         """Every codebook's deepest-level codeword shares per part, (n_clips, 2**depth) each:
         one ``bincount`` over all clips, from which every level is a sum of adjacent bins."""
         out = []
+        stack = stack or FrameStack(X)
         for _, enc in self.encoders_:
-            codes = enc.transform(X)
+            codes = enc.transform(X, stack)
             out.append({part: deep_shares(codes[part], enc.depths_[part]) for part in BODY_PARTS})
         return out
 
@@ -255,14 +256,14 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
         an uncentred representation is a slice of the clip's codes; a centred one is
         re-centred on its own mean and encoded again."""
         whole, ranges = [], []
-        sliced = None
+        stack, sliced = FrameStack(X), None
         for _, enc in self.encoders_:
-            codes = enc.transform(X)
+            codes = enc.transform(X, stack)
             whole.append({p: deep_shares(codes[p], enc.depths_[p]) for p in BODY_PARTS})
             if Representation.parse(enc.representation).center:
                 if sliced is None:
-                    sliced = slice_clips(X, spans)
-                codes = enc.transform(sliced)
+                    sliced = FrameStack(slice_clips(X, spans))
+                codes = enc.transform(sliced.X, sliced)
             else:
                 codes = {p: [codes[p][i][a:b] for i, a, b in spans] for p in BODY_PARTS}
             ranges.append({p: deep_shares(codes[p], enc.depths_[p]) for p in BODY_PARTS})
@@ -310,6 +311,7 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
         seeds = rng.randint(0, 2**31 - 1, size=(self.n_codebooks, len(streams)))
         log = FitLog()
         self.encoders_ = []
+        stack = FrameStack(X)
         for j in range(self.n_codebooks):
             for (stream, rep), seed in zip(streams, seeds[j], strict=True):
                 enc = CodebookEncoder(
@@ -320,9 +322,10 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
                     n_iter=self.n_iter,
                     random_state=int(seed),
                 )
-                self.encoders_.append((stream, enc.fit(X)))
+                self.encoders_.append((stream, enc.fit(X, stack=stack)))
                 log.extend_from(f"set {j} ", enc.fit_log_)
-        deep = self._encode(X)
+        deep = self._encode(X, stack)
+        del stack
 
         candidates = [(levels, k) for k in self.kernels for levels in level_sets]
         self.cv_results_ = {}
