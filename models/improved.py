@@ -402,9 +402,9 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
         if np.any(ends <= starts):
             raise ValueError("every range must hold at least 1 frame (ends > starts)")
         inv_length = 1.0 / (ends - starts).astype(np.float64)[:, None]
-        deep = []
+        deep, stack = [], FrameStack(X)
         for _, enc in self.encoders_:
-            codes = enc.transform(X)
+            codes = enc.transform(X, stack)
             shares = {}  # each part's codeword shares per range, at the tree's depth
             for part in BODY_PARTS:
                 c = codes[part][0]

@@ -9,8 +9,14 @@ from sklearn.base import clone
 from sklearn.utils.estimator_checks import parametrize_with_checks
 
 import mocapdb
+from mocapdb.kernels.tsvq import encode_greedy, fit_tsvq
 from mocapdb.models.clips import BODY_PARTS, ClipSet, as_clipset
-from mocapdb.models.codebook_encoder import CodebookEncoder, histograms, motion_strings
+from mocapdb.models.codebook_encoder import (
+    CodebookEncoder,
+    FrameStack,
+    histograms,
+    motion_strings,
+)
 from mocapdb.models.folds import inner_folds, search_folds
 from mocapdb.models.fusion import SVMFusion, hard_vote, score_fusion, svm_fusion
 from mocapdb.models.improved import ImprovedClassifier
@@ -96,6 +102,29 @@ def test_encoder_fits_one_tree_per_part_on_the_training_clips_only():
     assert all(c.max() < 2**5 for c in codes["full"])
     assert [len(c) for c in codes["torso"]] == [len(c) for c in X.features["raw"]]
     assert [ids.tolist() for _, ids in enc.fit_log_] == [["clip000", "clip001"]] * 6
+
+
+@pytest.mark.parametrize("parts", [PARTS, np.tile(BODY_PARTS, 2)], ids=["runs", "scattered"])
+def test_encoder_trees_and_codes_are_the_kernels_on_each_parts_columns(parts):
+    """The encoder takes every k-th stacked frame before a part's columns (and reads a part
+    whose columns are one run in place): the trees and codes are still exactly those of the
+    kernel on that part's columns, with or without a stack shared between encoders."""
+    clips = [c for c in synthetic_clips()[0].features["raw"]]
+    X = ClipSet.from_arrays(clips, parts)
+    frames = np.concatenate(clips)
+    stack = FrameStack(X)
+    for shared in (None, stack, stack):
+        enc = CodebookEncoder(parts=BODY_PARTS, depth=4, subsample=3, n_iter=3, random_state=5)
+        codes = enc.fit(X, stack=shared).transform(X, shared)
+        seeds = np.random.RandomState(5).randint(0, 2**31 - 1, size=len(BODY_PARTS))
+        for part, seed in zip(BODY_PARTS, seeds, strict=True):
+            cols = parts == part
+            tree = fit_tsvq(frames[:, cols], 4, n_iter=3, subsample=3, random_state=int(seed))
+            for mine, want in zip(enc.trees_[part].centroids, tree.centroids, strict=True):
+                np.testing.assert_array_equal(mine, want)
+            np.testing.assert_array_equal(
+                np.concatenate(codes[part]), encode_greedy(tree, frames[:, cols])
+            )
 
 
 @pytest.mark.parametrize(
