@@ -86,13 +86,14 @@ def scan_amc_files(paths) -> tuple[list[Path], list[ParseError]]:
     without a word."""
     out: dict[Path, None] = {}
     errors: list[ParseError] = []
+    folders: dict[Path, Path] = {}  # each folder resolved once, not once per file in it
     for p in map(Path, paths):
         if p.is_dir():
             for f in sorted(p.rglob("*")):
                 if not is_amc(f):
                     continue
                 if f.is_file():
-                    out[_resolved(f)] = None
+                    out[_resolved_in(f, folders)] = None
                 elif f.is_symlink():
                     errors.append(_unreadable(f))
         elif p.exists() or p.is_symlink():
@@ -106,6 +107,15 @@ def scan_amc_files(paths) -> tuple[list[Path], list[ParseError]]:
         else:
             raise ParseError(p, None, "no such file or folder")
     return list(out), errors
+
+
+def _resolved_in(f: Path, folders: dict[Path, Path]) -> Path:
+    """``f`` resolved, its folder's resolution cached (a re-run lists every file)."""
+    if f.is_symlink():
+        return _resolved(f)
+    if f.parent not in folders:
+        folders[f.parent] = _resolved(f.parent)
+    return folders[f.parent] / f.name
 
 
 def _resolved(p: Path) -> Path:
@@ -123,6 +133,16 @@ def _unreadable(p: Path) -> ParseError:
     except RuntimeError:  # older Pythons report a loop so
         pass
     return ParseError(p, None, "cannot read file: Too many levels of symbolic links")
+
+
+def _is_file(path: Path, resolved: dict[Path, Path]) -> bool:
+    """Whether ``path`` is a file, remembering it resolved: a subject's files share one."""
+    if path in resolved:
+        return True
+    if path.is_file():
+        resolved[path] = path.resolve()
+        return True
+    return False
 
 
 def skeleton_candidates(amc: Path, clip_id: str) -> tuple[str | None, list[Path]]:
@@ -199,7 +219,7 @@ def plan(
     """
     files, errors = scan_amc_files(paths)
     rates = {} if fps is not None else read_fps_tables(files)
-    sources, seen = [], {}
+    sources, seen, resolved = [], {}, {}
     for f in files:
         clip_id = clip_id_of(f)
         if clip_id in seen:
@@ -222,7 +242,7 @@ def plan(
             sources.append(ClipSource(f, clip_id, None, f, rate, corpus or corpus_of(f), "bvh"))
             continue
         subject, candidates = skeleton_candidates(f, clip_id)
-        skeleton = next((c for c in candidates if c.is_file()), None)
+        skeleton = next((c for c in candidates if _is_file(c, resolved)), None)
         if skeleton is None and asf is not None:
             skeleton, subject = Path(asf), subject or Path(asf).stem
         if skeleton is None:
@@ -241,7 +261,7 @@ def plan(
                 amc=f,
                 clip_id=clip_id,
                 subject=subject,
-                asf=skeleton.resolve(),
+                asf=resolved.get(skeleton) or skeleton.resolve(),
                 fps=float(rate),
                 corpus=corpus or corpus_of(f),
             )
