@@ -312,10 +312,15 @@ def encode_greedy(tree: TSVQTree, X, level: int | None = None) -> np.ndarray:
     """
     level = tree.depth if level is None else _check_level(tree, level)
     # A column slice of wider frames is read in place: each block is copied (centred) into
-    # the scratch buffer anyway.
-    X = _as_vectors(X, tree.dim, contiguous=False)
+    # the scratch buffer anyway. Finiteness is checked per block from the first level's dots,
+    # which are NaN or inf for every row that is (a separate isfinite pass over X cost as much
+    # as a level); with no level to descend, here.
+    X = _as_vectors(X, tree.dim, contiguous=False, check_finite=level == 0)
     codes = np.zeros(len(X), dtype=np.int64)
+    if not level:
+        return codes
     root = tree.centroids[0][0]
+    (w0,), (t0,) = tree._planes[0]
     # Scratch reused by every block and level: fresh arrays per level cost page faults and
     # allocator work comparable to the arithmetic. take(..., mode="clip") writes straight
     # into its out= buffer (mode="raise" copies through a temporary); codes are always valid
@@ -330,7 +335,15 @@ def encode_greedy(tree: TSVQTree, X, level: int | None = None) -> np.ndarray:
         xc = np.subtract(X[s : s + m], root, out=xc_buf[:m])
         code = codes[s : s + m]
         wg, dots, tg, side = w_buf[:m], dot_buf[:m], t_buf[:m], side_buf[:m]
-        for w, t in tree._planes[:level]:
+        # Level 0 has one plane: the same einsum over it broadcast, not gathered (the same
+        # inner loop and sum, so the same dots; tests compare with _greater_side).
+        np.einsum("ij,ij->i", xc, np.broadcast_to(w0, xc.shape), out=dots)
+        if not np.isfinite(dots).all():  # a NaN or inf row, or a dot beyond float32 range
+            if not np.isfinite(X[s : s + m]).all():
+                raise ValueError(_NOT_FINITE)
+        np.greater(dots, t0, out=side)
+        code += side
+        for w, t in tree._planes[1:level]:
             np.take(w, code, axis=0, out=wg, mode="clip")
             np.einsum("ij,ij->i", xc, wg, out=dots)
             np.take(t, code, out=tg, mode="clip")
@@ -595,7 +608,12 @@ def _reseed(children, empty, first_empty, XT, node, mean) -> None:
 # --- validation -------------------------------------------------------------------------
 
 
-def _as_vectors(X, dim: int | None = None, *, contiguous: bool = True) -> np.ndarray:
+_NOT_FINITE = "'X' must be finite (got NaN or inf, or a value beyond float32 range)"
+
+
+def _as_vectors(
+    X, dim: int | None = None, *, contiguous: bool = True, check_finite: bool = True
+) -> np.ndarray:
     X = np.asarray(X)
     if X.ndim != 2:
         raise ValueError(f"'X' must be a 2-D array of shape (n, d) (got {X.ndim}-D)")
@@ -611,8 +629,8 @@ def _as_vectors(X, dim: int | None = None, *, contiguous: bool = True) -> np.nda
         )
     if X.shape[1] < 1:
         raise ValueError("'X' must have at least 1 column (got 0)")
-    if not np.isfinite(X).all():
-        raise ValueError("'X' must be finite (got NaN or inf, or a value beyond float32 range)")
+    if check_finite and not np.isfinite(X).all():
+        raise ValueError(_NOT_FINITE)
     return X
 
 

@@ -323,3 +323,70 @@ def test_estimator_matches_kernel():
 def test_estimator_rejects_bad_parameters(params, match):
     with pytest.raises(ValueError, match=match):
         TSVQ(**({"depth": 3} | params)).fit(blobs(n=20))
+
+
+def greedy_reference(tree, X, level):
+    """The descent written with the fit's own side decisions, level by level."""
+    from mocapdb.kernels.tsvq import _greater_side
+
+    xc = np.asarray(X, np.float32) - tree.centroids[0][0]
+    code = np.zeros(len(xc), dtype=np.int64)
+    for w, t in tree._planes[:level]:
+        code = 2 * code + _greater_side(xc, code, w, t)
+    return code
+
+
+def on_planes(tree, n, seed=0):
+    """float32 vectors projected onto the decision planes of the top levels (each row onto
+    the plane of the node it reaches), so their dots equal the thresholds to rounding."""
+    rng = np.random.default_rng(seed)
+    root = tree.centroids[0][0].astype(np.float64)
+    Y = rng.normal(size=(n, tree.dim)) * 5 + 20
+    for level in range(5):
+        code = greedy_reference(tree, Y.astype(np.float32), level)
+        mine = rng.random(n) < 0.5  # half the rows land on this level's plane
+        w, t = tree._planes[level]
+        w64, t64 = w[code].astype(np.float64), t[code].astype(np.float64)
+        dist = (np.einsum("ij,ij->i", Y - root, w64) - t64) / np.einsum("ij,ij->i", w64, w64)
+        Y[mine] -= dist[mine, None] * w64[mine]
+    return Y.astype(np.float32)
+
+
+@pytest.mark.parametrize("n", [1, 2047, 2048, 2049, 5000])
+def test_greedy_gives_the_fits_decisions_on_the_planes(n):
+    # Rows lying on the planes, where a dot summed in another order or layout (the root's
+    # plane is broadcast, not gathered) would fall on the other side of its threshold.
+    X0 = np.random.default_rng(1).normal(size=(3000, 59)) * 5 + 20
+    tree = fit_tsvq(X0, 8, random_state=0)
+    X = on_planes(tree, n, seed=n)
+    want = greedy_reference(tree, X, 8)
+    for level in (1, 3, 8):
+        assert np.array_equal(encode_greedy(tree, X, level), want >> (8 - level))
+
+
+@settings(max_examples=30, deadline=None)
+@given(X=vectors, depth=st.integers(1, 7), seed=st.integers(0, 2**16))
+def test_greedy_is_the_level_by_level_descent(X, depth, seed):
+    tree = fit_tsvq(X, depth, random_state=seed)
+    assert np.array_equal(encode_greedy(tree, X), greedy_reference(tree, X, depth))
+
+
+@pytest.mark.parametrize("level", [0, 1, 5, 8])
+@pytest.mark.parametrize(("row", "value"), [(0, np.nan), (4000, np.inf), (2047, -np.inf)])
+def test_greedy_rejects_a_non_finite_row_in_any_block(level, row, value):
+    tree = fit_tsvq(blobs(n=500, d=4), 8, random_state=0)
+    X = np.tile(blobs(n=500, d=4), (10, 1))
+    X[row, 2] = value
+    with pytest.raises(ValueError, match=r"'X' must be finite"):
+        encode_greedy(tree, X, level)
+
+
+def test_greedy_accepts_finite_rows_whose_dots_overflow():
+    # Finite rows whose dots overflow float32 are not mistaken for NaN or inf rows.
+    tree = fit_tsvq(blobs(n=500, d=4), 6, random_state=0)
+    X = blobs(n=3000, d=4)
+    X[100:3000:7] *= np.float32(1e37)
+    assert not np.isfinite(
+        np.einsum("ij,j->i", X - tree.centroids[0][0], tree._planes[0][0][0])
+    ).all()
+    assert np.array_equal(encode_greedy(tree, X), greedy_reference(tree, X, 6))
