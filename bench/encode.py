@@ -28,7 +28,6 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.compute as pc
 from common import environment
 
 import mocapdb
@@ -37,20 +36,21 @@ from mocapdb.kernels.features import Representation
 from mocapdb.kernels.tsvq import encode_full, encode_greedy, fit_tsvq, quantization_error
 from mocapdb.pipeline.codebooks import iter_clip_features, store_codebooks
 from mocapdb.pipeline.ingest import ingest
-from mocapdb.udfs import arrow_columns
+from mocapdb.udfs import arrow_columns, tsvq_udf
 
 ROOT = Path(__file__).resolve().parents[1]
 TRAIN = "SELECT clip_id FROM clips WHERE corpus = 'hdm05' AND subject IN ('bd', 'bk', 'dg')"
 SECTIONS = ("fit", "udf", "full", "levels")
 VARIANTS = {
     "kernel": "encode_greedy(tree, X), the numpy kernel",
-    "kernel_before": "the kernel before this change (16384-row blocks, fresh arrays per level)",
+    "kernel_before": "the kernel before this change (isfinite pass, root plane gathered)",
     "sql_fixed": "tsvq_encode over a staged FLOAT[59] Arrow table (what the encode stage runs)",
     "sql_list": "tsvq_encode over a staged FLOAT[] list table",
-    "sql_before": "the UDF before (declared FLOAT[]: cast to list) + kernel before, FLOAT[59] in",
+    "sql_before": "tsvq_encode's code path around the kernel before, FLOAT[59] in",
     "sql_transfer": "a UDF of the same arguments returning zeros: DuckDB's scan, export, call",
     "sql_transfer_vector_only": "sql_transfer without the two VARCHAR arguments",
     "sql_adapters": "sql_transfer + the UDF's column adapters (types, keys, vectors)",
+    "sql_transfer_evict": "sql_transfer + sweeping 2 MB per call (the kernel's working set)",
     "sql_fixed_2_threads": "sql_fixed with SET threads = 2 (the kernel uses one core)",
     "frames_pose_double": "tsvq_encode(pose[4:]) straight from the frames view (Parquet read)",
     "frames_pose_float_list": "the same with pose[4:]::FLOAT[]",
@@ -76,33 +76,40 @@ def naive_full(tree, X, level):
 
 
 def previous_greedy(tree, X):
-    """encode_greedy as it was: 16384-row blocks, fresh arrays at every level."""
+    """encode_greedy as it was: an isfinite pass over X first, the root plane gathered for
+    every row like the deeper ones."""
     X = np.ascontiguousarray(X, dtype=np.float32)
+    assert np.isfinite(X).all()
     codes = np.zeros(len(X), dtype=np.int64)
     root = tree.centroids[0][0]
-    for s in range(0, len(X), 16384):
-        xc = X[s : s + 16384] - root
-        code = codes[s : s + 16384]
+    rows = min(2048, len(X))
+    xc_buf, w_buf = np.empty((2, rows, tree.dim), dtype=np.float32)
+    dot_buf, t_buf = np.empty((2, rows), dtype=np.float32)
+    side_buf = np.empty(rows, dtype=bool)
+    for s in range(0, len(X), 2048):
+        m = min(2048, len(X) - s)
+        xc = np.subtract(X[s : s + m], root, out=xc_buf[:m])
+        code = codes[s : s + m]
+        wg, dots, tg, side = w_buf[:m], dot_buf[:m], t_buf[:m], side_buf[:m]
         for w, t in tree._planes:
+            np.take(w, code, axis=0, out=wg, mode="clip")
+            np.einsum("ij,ij->i", xc, wg, out=dots)
+            np.take(t, code, out=tg, mode="clip")
+            np.greater(dots, tg, out=side)
             code <<= 1
-            code += tsvq._greater_side(xc, code >> 1, w, t)
+            code += side
     return codes
 
 
-def previous_udf(tree):
-    """tsvq_encode as it was: declared FLOAT[] (DuckDB casts a FLOAT[N] column to a list
-    first), keys compared by count_distinct, lengths by a compute kernel, then flatten."""
+def udf_around(tree, kernel):
+    """tsvq_encode's own code path (column adapters, result) around ``kernel(tree, X)``."""
+
+    class Cache:
+        def get(self, *key):
+            return tree
 
     def fn(codebook_ids, parts, vectors):
-        ids, prt = codebook_ids.combine_chunks(), parts.combine_chunks()
-        assert pc.count_distinct(ids).as_py() == 1 and pc.count_distinct(prt).as_py() == 1
-        arr = vectors.combine_chunks()
-        lengths = pc.list_value_length(arr).to_numpy(zero_copy_only=False)
-        assert lengths.min() == lengths.max() == tree.dim
-        X = arr.flatten().to_numpy(zero_copy_only=False).astype(np.float32, copy=False)
-        out = np.empty(len(arr), np.uint32)
-        out[:] = previous_greedy(tree, X.reshape(-1, tree.dim))
-        return pa.array(out, pa.uint32())
+        return tsvq_udf._encode(Cache(), "b", codebook_ids, parts, vectors, kernel)
 
     return fn
 
@@ -119,14 +126,20 @@ def timed(fn, reps):
     return out, statistics.median(times), times
 
 
-def interleaved(variants: dict, reps: int) -> dict:
-    """Run every variant once per repetition, in turn; seconds per variant per rep."""
+def interleaved(variants: dict, reps: int, cpu: dict | None = None) -> dict:
+    """Run every variant once per repetition, in turn; wall seconds per variant per rep.
+    ``cpu``, when given, receives the process CPU seconds of the same runs (steadier than
+    wall time on a shared machine; with one DuckDB thread the query runs on this one)."""
     runs = {k: [] for k in variants}
+    for name in variants if cpu is not None else ():
+        cpu[name] = []
     for _ in range(reps):
         for name, fn in variants.items():
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             fn()
             runs[name].append(time.perf_counter() - t)
+            if cpu is not None:
+                cpu[name].append(time.process_time() - c)
     return runs
 
 
@@ -204,12 +217,19 @@ def bench_udf(con, tree, X32, others, reps):
     raw.create_function("bench_native", native, None, "UINTEGER", side_effects=False)
     raw.create_function(
         "tsvq_encode_before",
-        previous_udf(tree),
-        ["VARCHAR", "VARCHAR", "FLOAT[]"],
+        udf_around(tree, previous_greedy),
+        None,
         "UINTEGER",
         type="arrow",
         side_effects=False,
     )
+    sweep = np.ones(1 << 18, np.float32), np.empty(1 << 18, np.float32)  # 1 MB read, 1 written
+
+    def evict(*args):  # DuckDB's share when each call also streams 2 MB, as the kernel does
+        np.multiply(sweep[0], 1.0, out=sweep[1])
+        return pa.array(np.zeros(len(args[-1]), np.uint32))
+
+    raw.create_function("bench_evict", evict, None, "UINTEGER", type="arrow")
     con.register("staged_fixed", pa.table({"vector": fsl(X32)}))
     con.register("staged_list", pa.table({"vector": fsl(X32).cast(pa.list_(pa.float32()))}))
     sub = X32[:: max(1, n // 20000)]
@@ -240,6 +260,7 @@ def bench_udf(con, tree, X32, others, reps):
         "sql_transfer": q(total("bench_zeros")),
         "sql_transfer_vector_only": q("SELECT sum(bench_zeros(vector)) FROM staged_fixed"),
         "sql_adapters": q(total("bench_adapters")),
+        "sql_transfer_evict": q(total("bench_evict")),
         "sql_fixed_2_threads": q(total("tsvq_encode"), threads=2),
         "frames_pose_double": q(total("tsvq_encode", "frames", "pose[4:]", amc)),
         "frames_pose_float_list": q(total("tsvq_encode", "frames", "pose[4:]::FLOAT[]", amc)),
@@ -250,7 +271,8 @@ def bench_udf(con, tree, X32, others, reps):
             assert variants[name]() == want, f"{name} and the kernel disagree"
     assert variants["native_subset"]() == int(encode_greedy(tree, sub).sum())
     log("UDF vs kernel: interleaved repetitions ...")
-    runs = interleaved(variants, reps)
+    cpu = {}
+    runs = interleaved(variants, reps, cpu)
     con.execute("SET threads = 1")
     frames = {k: len(sub) if k == "native_subset" else n for k in variants}
     res = {
@@ -259,18 +281,29 @@ def bench_udf(con, tree, X32, others, reps):
             "median_s": statistics.median(t),
             "frames_per_s": frames[name] / statistics.median(t),
             "vs_kernel": paired(runs, name, "kernel") * n / frames[name],
+            "cpu_median_s": statistics.median(cpu[name]),
+            "vs_kernel_cpu": paired(cpu, name, "kernel") * n / frames[name],
             "runs_s": t,
+            "cpu_runs_s": cpu[name],
         }
         for name, t in runs.items()
     }
     res["variants"] = VARIANTS
-    res["udf_overhead"] = paired(runs, "sql_fixed", "kernel")
-    res["udf_overhead_before"] = paired(runs, "sql_before", "kernel_before")
-    res["speedup_vs_before"] = paired(runs, "sql_before", "sql_fixed")
-    # Where the UDF's time goes, by difference of medians (ms for the whole corpus).
-    med = {k: statistics.median(t) for k, t in runs.items()}
-    res["profile_ms"] = {
+    for key, source in (("", runs), ("_cpu", cpu)):
+        res["udf_overhead" + key] = paired(source, "sql_fixed", "kernel")
+        res["udf_overhead_before" + key] = paired(source, "sql_before", "kernel_before")
+        res["speedup_vs_before" + key] = paired(source, "sql_before", "sql_fixed")
+        res["kernel_speedup_vs_before" + key] = paired(source, "kernel_before", "kernel")
+    # Where the UDF's time goes, by difference of CPU medians (ms for the whole corpus).
+    med = {k: statistics.median(t) for k, t in cpu.items()}
+    alone = {"sweep": lambda: [evict(X32[:1]) for _ in range(-(-n // 2048))]}
+    sweep_cpu = {}
+    interleaved(alone, reps, sweep_cpu)
+    sweep_alone = statistics.median(sweep_cpu["sweep"])
+    res["profile_cpu_ms"] = {
         "duckdb_scan_export_call_import": 1e3 * med["sql_transfer"],
+        "of_which_slower_after_a_2mb_sweep": 1e3
+        * (med["sql_transfer_evict"] - med["sql_transfer"] - sweep_alone),
         "of_which_two_varchar_arguments": 1e3
         * (med["sql_transfer"] - med["sql_transfer_vector_only"]),
         "column_adapters": 1e3 * (med["sql_adapters"] - med["sql_transfer"]),
@@ -278,6 +311,27 @@ def bench_udf(con, tree, X32, others, reps):
         "kernel_alone": 1e3 * med["kernel"],
     }
     res["rows_per_udf_call"] = {str(k): v for k, v in sorted(rows_per_call.items())}
+
+    # The UDF's cost beyond the kernel's, by code level: what does not grow with the levels
+    # is paid per call whatever the kernel does (DuckDB's export, the call, the adapters).
+    by_level = {}
+    for level in (1, 7, 13):
+        name = f"bench_level{level}"
+        kernel = lambda t, X, level=level: encode_greedy(t, X, level)  # noqa: E731
+        raw.create_function(name, udf_around(tree, kernel), None, "UINTEGER", type="arrow")
+        by_level[f"kernel_{level}"] = lambda level=level: encode_greedy(tree, X32, level)
+        by_level[f"sql_{level}"] = q(total(name))
+    level_cpu = {}
+    interleaved(by_level, reps, level_cpu)
+    lm = {k: statistics.median(v) for k, v in level_cpu.items()}
+    res["overhead_by_level_cpu_ms"] = {
+        str(level): {
+            "kernel": 1e3 * lm[f"kernel_{level}"],
+            "sql": 1e3 * lm[f"sql_{level}"],
+            "sql_minus_kernel": 1e3 * (lm[f"sql_{level}"] - lm[f"kernel_{level}"]),
+        }
+        for level in (1, 7, 13)
+    }
 
     # The kernel's own block size (the rows it descends at once): 2048 is the default.
     blocks = {}
@@ -371,21 +425,34 @@ def bench_levels(tree, X32):
 
 def print_udf(u, n, dim):
     print(f"\ngreedy level 13 on {n:,} {dim}-d frames, one thread, median of reps")
-    print(f"{'variant':28s} {'frames/s':>12s} {'ms':>8s} {'x kernel':>9s}")
+    print(
+        f"{'variant':28s} {'frames/s':>12s} {'ms':>8s} {'x kernel':>9s} {'cpu ms':>8s} "
+        f"{'x kernel':>9s}"
+    )
     for name, v in u.items():
         if isinstance(v, dict) and "frames_per_s" in v and "runs_s" in v:
             print(
                 f"{name:28s} {v['frames_per_s']:12,.0f} {1e3 * v['median_s']:8.1f} "
-                f"{v['vs_kernel']:9.2f}  {VARIANTS[name]}"
+                f"{v['vs_kernel']:9.2f} {1e3 * v['cpu_median_s']:8.1f} "
+                f"{v['vs_kernel_cpu']:9.2f}  {VARIANTS[name]}"
             )
+    for key, what in (("", "wall"), ("_cpu", "CPU")):
+        print(
+            f"{what}: UDF overhead (sql_fixed / kernel) {u['udf_overhead' + key]:.2f}x; before "
+            f"(sql_before / kernel_before) {u['udf_overhead_before' + key]:.2f}x; sql_fixed "
+            f"{u['speedup_vs_before' + key]:.2f}x faster than sql_before, kernel "
+            f"{u['kernel_speedup_vs_before' + key]:.2f}x faster than kernel_before"
+        )
     print(
-        f"UDF overhead (sql_fixed / kernel): {u['udf_overhead']:.2f}x; before "
-        f"(sql_before / kernel_before): {u['udf_overhead_before']:.2f}x; "
-        f"sql_fixed is {u['speedup_vs_before']:.2f}x faster than sql_before"
+        "where sql_fixed's CPU time goes (ms): "
+        + ", ".join(f"{k} {v:.1f}" for k, v in u["profile_cpu_ms"].items())
     )
     print(
-        "where sql_fixed's time goes (ms): "
-        + ", ".join(f"{k} {v:.1f}" for k, v in u["profile_ms"].items())
+        "CPU ms by code level (kernel / sql / sql - kernel): "
+        + ", ".join(
+            f"{lv}: {v['kernel']:.1f} / {v['sql']:.1f} / {v['sql_minus_kernel']:.1f}"
+            for lv, v in u["overhead_by_level_cpu_ms"].items()
+        )
     )
     print(f"rows per UDF call: {u['rows_per_udf_call']}; goals met: {u['goals_met']}")
     print(
