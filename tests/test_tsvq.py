@@ -390,3 +390,15 @@ def test_greedy_accepts_finite_rows_whose_dots_overflow():
         np.einsum("ij,j->i", X - tree.centroids[0][0], tree._planes[0][0][0])
     ).all()
     assert np.array_equal(encode_greedy(tree, X), greedy_reference(tree, X, 6))
+
+
+def test_greedy_checks_only_the_columns_of_a_slice_it_reads():
+    # A part's column slice of wider frames is read in place: a NaN in another column is not
+    # its business, one in its own columns is.
+    tree = fit_tsvq(blobs(n=500, d=4), 5, random_state=0)
+    wide = np.concatenate([blobs(n=3000, d=4), np.zeros((3000, 2), np.float32)], axis=1)
+    wide[2500, 5] = np.nan
+    assert np.array_equal(encode_greedy(tree, wide[:, :4]), greedy_reference(tree, wide[:, :4], 5))
+    wide[2600, 1] = np.inf
+    with pytest.raises(ValueError, match=r"'X' must be finite"):
+        encode_greedy(tree, wide[:, :4])
