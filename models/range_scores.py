@@ -67,8 +67,9 @@ class RangeScorer:
         segment = np.repeat(np.arange(len(gaps)), gaps)  # frame -> interval between points
         a, b = self.points[0], self.points[-1]
         bins = 2**self._top
-        # Per encoder: ("centred", [(Z - t', Z summed up to each point)] per part), or
-        # ("uncentred", running pyramid counts at the points in the histogram's column order).
+        # Per encoder: ("centred", [(Z - t', Z summed up to each point)] per part, None), or
+        # ("uncentred", running pyramid counts at the points of the columns the clip uses, in
+        # the histogram's column order, and those columns).
         self._encoders = []
         centred_z = self._centred_projections(uncentred)
         for k, (_, enc) in enumerate(est.encoders_):
@@ -97,18 +98,17 @@ class RangeScorer:
                     ).reshape(-1, bins)
                     per_part.append(np.cumsum(run, axis=0, out=run))
             if centred:
-                self._encoders.append(("centred", per_part))
+                self._encoders.append(("centred", per_part, None))
             else:
-                pyramid = [_coarsen(per_part, L) for L in self.levels]
-                self._encoders.append(("uncentred", np.hstack([b for p in pyramid for b in p])))
-        self._widths = [
-            (
-                data.shape[1]
-                if kind == "uncentred"
-                else len(BODY_PARTS) * sum(2**L for L in self.levels)
-            )
-            for kind, data in self._encoders
-        ]
+                pyramid = np.hstack([b for L in self.levels for b in _coarsen(per_part, L)])
+                # Codewords the clip never uses are zero in every range: left out of the
+                # products (a clip uses about a third of the range classifier's).
+                used = np.flatnonzero(pyramid[-1] != pyramid[0])
+                self._encoders.append(("uncentred", np.ascontiguousarray(pyramid[:, used]), used))
+        # Where each encoder's block starts in the histogram (every block is as wide).
+        width = len(BODY_PARTS) * sum(2**L for L in self.levels)
+        self._offsets = width * np.arange(len(self._encoders) + 1)
+        self._margins_seen: dict = {}  # dtype -> (sorted range keys, their margins)
 
     def _centred_projections(self, uncentred) -> dict:
         """``X @ W`` (float64) per centred encoder and part. The root centroid cancels in
@@ -136,6 +136,13 @@ class RangeScorer:
         among ``points``), shape (m, n_features), in the column order of
         :meth:`ImprovedClassifier.transform`; ``roots`` gives their square roots (what the
         Hellinger kernel reads), in ``dtype``."""
+        H, cols = self._used_histograms(starts, ends, dtype, roots)
+        out = np.zeros((len(H), self._offsets[-1]), dtype=dtype)
+        out[:, cols] = H
+        return out
+
+    def _on_points(self, starts, ends):
+        """``starts, ends`` as int64 arrays and their indices in ``points``."""
         starts, ends = np.asarray(starts, dtype=np.int64), np.asarray(ends, dtype=np.int64)
         si, ei = np.searchsorted(self.points, starts), np.searchsorted(self.points, ends)
         last = len(self.points) - 1
@@ -143,15 +150,19 @@ class RangeScorer:
             self.points[np.minimum(ei, last)] != ends
         ):
             raise ValueError("every range must start and end at one of the scorer's 'points'")
+        return starts, ends, si, ei
+
+    def _used_histograms(self, starts, ends, dtype, roots) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`histograms` on the columns some range uses, (m, n_used), and those columns
+        (increasing): the others are zero."""
+        starts, ends, si, ei = self._on_points(starts, ends)
         inv_length = 1.0 / (ends - starts).astype(np.float64)[:, None]
-        # Filled block by block: one pass, in the precision the kernel's product wants.
-        out = np.empty((len(starts), sum(self._widths)), dtype=dtype)
-        col = 0
-        for (kind, data), width in zip(self._encoders, self._widths, strict=True):
+        blocks, cols = [], []
+        for (kind, data, used), offset in zip(self._encoders, self._offsets[:-1], strict=True):
             if kind == "uncentred":
-                counts = data[ei] - data[si]  # exact
-                np.multiply(counts, inv_length.astype(dtype), out=out[:, col : col + width])
-                col += width
+                # Exact counts, then one product in the precision the kernel's product wants.
+                blocks.append(np.multiply(data[ei] - data[si], inv_length.astype(dtype)))
+                cols.append(offset + used)
                 continue
             counts = centred_range_counts(
                 [A for A, _ in data],
@@ -160,28 +171,51 @@ class RangeScorer:
                 starts,
                 ends,
             )
-            counts = [x * inv_length for x in counts]
             # ImprovedClassifier._hist's order: level after level, part after part, per set.
+            col = offset
             for L in self.levels:
                 for block in _coarsen(counts, L):
-                    out[:, col : col + block.shape[1]] = block
+                    used = np.flatnonzero(block.any(axis=0))
+                    blocks.append(block[:, used] * inv_length)
+                    cols.append(col + used)
                     col += block.shape[1]
-        return np.sqrt(out, out=out) if roots else out
+        H = np.concatenate(blocks, axis=1, dtype=dtype)
+        return (np.sqrt(H, out=H) if roots else H), np.concatenate(cols)
 
     def margins(self, starts, ends, *, dtype=np.float64) -> np.ndarray:
         """Every class's weakest pairwise win on each range, (m, n_classes) (see
         :meth:`ImprovedClassifier.class_margins`). ``dtype=np.float32`` computes the
-        Hellinger kernel's matrix product in single precision (twice as fast)."""
+        Hellinger kernel's matrix product in single precision (twice as fast). Ranges scored
+        before (in this dtype) are not scored again: the segmenter's second stage asks again
+        about most of the first stage's."""
+        starts, ends, _, _ = self._on_points(starts, ends)
+        span = int(self.points[-1]) + 1
+        key = starts * span + ends
+        keys, rows = self._margins_seen.get(np.dtype(dtype).str, (key[:0], None))
+        new = np.setdiff1d(key, keys)  # sorted, unique
+        if len(new):
+            M = self._keep(self._margins(new // span, new % span, dtype))
+            keys = np.r_[keys, new]
+            rows = M if rows is None else np.vstack([rows, M])
+            order = np.argsort(keys, kind="stable")
+            keys, rows = keys[order], rows[order]
+            self._margins_seen[np.dtype(dtype).str] = (keys, rows)
+        if rows is None:  # no range asked, none seen
+            return self._keep(self._margins(starts, ends, dtype))
+        return rows[np.searchsorted(keys, key)]
+
+    def _margins(self, starts, ends, dtype) -> np.ndarray:
         svm = self.est.svm_
         svc = svm.svc_
         if svm.kernel != "hellinger" or getattr(svm, "ovr_", None) or len(svc.classes_) < 3:
-            return self._keep(svm.class_margins(self.histograms(starts, ends)))
+            return svm.class_margins(self.histograms(starts, ends))
         root_sv, norm_sv, coef = _ovo_coefficients(svc, svm.H_fit_, dtype)
-        R = self.histograms(starts, ends, dtype=dtype, roots=True)
-        # ||sqrt(h) - sqrt(s)||^2 = sum(h) + sum(s) - 2 sqrt(h) . sqrt(s): one product. Every
-        # part-level block of a histogram sums to 1, so sum(h) is the number of blocks.
+        R, cols = self._used_histograms(starts, ends, dtype, roots=True)
+        # ||sqrt(h) - sqrt(s)||^2 = sum(h) + sum(s) - 2 sqrt(h) . sqrt(s): one product, on the
+        # columns the ranges use. Every part-level block of a histogram sums to 1, so sum(h)
+        # is the number of blocks.
         blocks = len(self._encoders) * len(BODY_PARTS) * len(self.levels)
-        dot = R @ root_sv
+        dot = R @ root_sv[cols]
         K = np.exp(-svm.gamma_ * np.maximum((blocks + norm_sv) - 2.0 * dot, 0.0))
         # libsvm's one-against-one decision values, as SVC.decision_function gives them.
         dec = K @ coef + svc.intercept_
@@ -189,7 +223,7 @@ class RangeScorer:
         i, j = np.triu_indices(k, 1)  # libsvm's pair order
         M = np.full((len(R), k, k), np.inf)
         M[:, i, j], M[:, j, i] = dec, -dec
-        return self._keep(M.min(axis=2))
+        return M.min(axis=2)
 
     def _keep(self, M: np.ndarray) -> np.ndarray:
         return M if self.columns is None else M[:, self.columns]
@@ -232,7 +266,8 @@ def _ovo_coefficients_of(svc, H_fit: np.ndarray, dtype):
             coef[si, p] = svc.dual_coef_[j - 1, si]
             coef[sj, p] = svc.dual_coef_[i, sj]
             p += 1
-    return np.sqrt(S).T.astype(dtype), S.sum(axis=1), coef
+    # Rows of the square roots are gathered per call (the columns a clip uses): C order.
+    return np.ascontiguousarray(np.sqrt(S).T, dtype=dtype), S.sum(axis=1), coef
 
 
 # What scorers derive from a fitted model, kept while the model lives: SVCs by weak key;

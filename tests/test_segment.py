@@ -209,5 +209,11 @@ def test_range_scorer_equals_the_model_on_each_centred_range():
     want = est.class_margins(sliced)
     np.testing.assert_allclose(scorer.margins(starts, ends), want, atol=1e-9)
     np.testing.assert_allclose(scorer.margins(starts, ends, dtype=np.float32), want, atol=1e-4)
-    with pytest.raises(ValueError, match="'points'"):
-        scorer.histograms([1], [7])
+    # Ranges asked about again, in another order beside new ones, keep their margins.
+    again = RangeScorer(est, uncentred, points)
+    half = len(starts) // 2
+    np.testing.assert_allclose(again.margins(starts[:half], ends[:half]), want[:half], atol=1e-9)
+    np.testing.assert_allclose(again.margins(starts[::-1], ends[::-1]), want[::-1], atol=1e-9)
+    for ask in (scorer.histograms, scorer.margins):
+        with pytest.raises(ValueError, match="'points'"):
+            ask([1], [7])
