@@ -67,68 +67,68 @@ class RangeScorer:
         segment = np.repeat(np.arange(len(gaps)), gaps)  # frame -> interval between points
         a, b = self.points[0], self.points[-1]
         bins = 2**self._top
-        # Per encoder: ("centred", [(Z - t', Z summed up to each point)] per part, None), or
+        # Per encoder: ("centred", None, None) (its trees are in ``_centred``), or
         # ("uncentred", running pyramid counts at the points of the columns the clip uses, in
         # the histogram's column order, and those columns).
         self._encoders = []
-        centred_z = self._centred_projections(uncentred)
-        for k, (_, enc) in enumerate(est.encoders_):
+        self._centred = self._centred_groups(uncentred)
+        for _, enc in est.encoders_:
+            if _is_centred(enc.representation):
+                self._encoders.append(("centred", None, None))
+                continue
             X = uncentred[uncentred_name(enc.representation)]
-            centred = _is_centred(enc.representation)
             per_part = []
             for part in BODY_PARTS:
                 origin, W, t = _planes(enc.trees_[part], self._top)
-                if centred:
-                    Z = centred_z[k, part]
-                    run = np.zeros((len(self.points), W.shape[1]))
-                    run[1:] = np.add.reduceat(
-                        Z[a:b], self.points[:-1] - a, axis=0, dtype=np.float64
-                    )
-                    # The frames' side of each test, and Z summed up to each point (the
-                    # ranges' side is a mean of Z).
-                    Z -= centred_thresholds(origin, W, t)
-                    per_part.append((Z, np.cumsum(run, axis=0, out=run)))
-                else:
-                    Z = project(X[:, enc.columns_[part]], origin, W)
-                    codes = greedy_codes(Z[a:b], t, self._top)
-                    # float32 holds these integer counts exactly (n_frames < 2**24).
-                    run = np.zeros((len(self.points), bins), dtype=np.float32)
-                    run[1:] = np.bincount(
-                        segment * bins + codes, minlength=len(gaps) * bins
-                    ).reshape(-1, bins)
-                    per_part.append(np.cumsum(run, axis=0, out=run))
-            if centred:
-                self._encoders.append(("centred", per_part, None))
-            else:
-                pyramid = np.hstack([b for L in self.levels for b in _coarsen(per_part, L)])
-                # Codewords the clip never uses are zero in every range: left out of the
-                # products (a clip uses about a third of the range classifier's).
-                used = np.flatnonzero(pyramid[-1] != pyramid[0])
-                self._encoders.append(("uncentred", np.ascontiguousarray(pyramid[:, used]), used))
+                codes = greedy_codes(
+                    project(X[:, enc.columns_[part]], origin, W)[a:b], t, self._top
+                )
+                # float32 holds these integer counts exactly (n_frames < 2**24).
+                run = np.zeros((len(self.points), bins), dtype=np.float32)
+                run[1:] = np.bincount(segment * bins + codes, minlength=len(gaps) * bins).reshape(
+                    -1, bins
+                )
+                per_part.append(np.cumsum(run, axis=0, out=run))
+            pyramid = np.hstack([b for L in self.levels for b in _coarsen(per_part, L)])
+            # Codewords the clip never uses are zero in every range: left out of the products
+            # (a clip uses about a third of the range classifier's).
+            used = np.flatnonzero(pyramid[-1] != pyramid[0])
+            self._encoders.append(("uncentred", np.ascontiguousarray(pyramid[:, used]), used))
         # Where each encoder's block starts in the histogram (every block is as wide).
         width = len(BODY_PARTS) * sum(2**L for L in self.levels)
         self._offsets = width * np.arange(len(self._encoders) + 1)
         self._margins_seen: dict = {}  # dtype -> (sorted range keys, their margins)
 
-    def _centred_projections(self, uncentred) -> dict:
-        """``X @ W`` (float64) per centred encoder and part. The root centroid cancels in
+    def _centred_groups(self, uncentred) -> list[tuple[list, list, list]]:
+        """The centred encoders' trees, grouped by the columns they read: per group and tree,
+        the frames' side of every test (``Z - t'``, (n, nodes), float64) and ``Z`` summed up
+        to each point ((n_points, nodes); a range's side is a mean of ``Z``), and the trees'
+        ``(encoder, part)``. ``Z = X @ W``: the root centroid cancels in
         ``z(x) - z(m)``, so the trees of all sets on one representation and part share one
-        product."""
+        product, and the sums of ``Z`` are those of ``X`` times ``W``."""
         groups = {}
         for k, (_, enc) in enumerate(self.est.encoders_):
             if _is_centred(enc.representation):
                 for part in BODY_PARTS:
                     cols = np.asarray(enc.columns_[part])
                     key = (uncentred_name(enc.representation), part, cols.tobytes())
-                    groups.setdefault(key, (cols, []))[1].append(k)
-        out = {}
-        for (name, part, _), (cols, members) in groups.items():
-            planes = [_planes(self.est.encoders_[k][1].trees_[part], self._top)[1] for k in members]
-            Z = np.asarray(uncentred[name][:, cols], dtype=np.float64) @ np.hstack(planes).astype(
-                np.float64
-            )
-            for k, block in zip(members, np.split(Z, len(members), axis=1), strict=True):
-                out[k, part] = np.ascontiguousarray(block)
+                    groups.setdefault(key, (cols, []))[1].append((k, part))
+        a, b = self.points[0], self.points[-1]
+        out = []
+        for (name, _, _), (cols, members) in groups.items():
+            planes = [
+                _planes(self.est.encoders_[k][1].trees_[part], self._top) for k, part in members
+            ]
+            W = np.hstack([w for _, w, _ in planes]).astype(np.float64)
+            X = np.asarray(uncentred[name][:, cols], dtype=np.float64)
+            run = np.zeros((len(self.points), X.shape[1]))
+            run[1:] = np.add.reduceat(X[a:b], self.points[:-1] - a, axis=0)
+            np.cumsum(run, axis=0, out=run)
+            A = X @ W
+            A -= np.concatenate([centred_thresholds(*p) for p in planes])
+            # One contiguous block per tree, as the walk reads them.
+            sides = [np.ascontiguousarray(x) for x in np.hsplit(A, len(members))]
+            out.append((sides, np.hsplit(run @ W, len(members)), members))
         return out
 
     def histograms(self, starts, ends, *, dtype=np.float64, roots=False) -> np.ndarray:
@@ -157,20 +157,29 @@ class RangeScorer:
         (increasing): the others are zero."""
         starts, ends, si, ei = self._on_points(starts, ends)
         inv_length = 1.0 / (ends - starts).astype(np.float64)[:, None]
-        blocks, cols = [], []
-        for (kind, data, used), offset in zip(self._encoders, self._offsets[:-1], strict=True):
+        blocks, cols, trees = [], [], None
+        for k, ((kind, data, used), offset) in enumerate(
+            zip(self._encoders, self._offsets[:-1], strict=True)
+        ):
             if kind == "uncentred":
                 # Exact counts, then one product in the precision the kernel's product wants.
                 blocks.append(np.multiply(data[ei] - data[si], inv_length.astype(dtype)))
                 cols.append(offset + used)
                 continue
-            counts = centred_range_counts(
-                [A for A, _ in data],
-                [(run[ei] - run[si]) * inv_length for _, run in data],
-                self._top,
-                starts,
-                ends,
-            )
+            if trees is None:  # every centred tree at once: one walk over the pairs
+                counts = centred_range_counts(
+                    [A for As, _, _ in self._centred for A in As],
+                    [
+                        (run[ei] - run[si]) * inv_length
+                        for _, runs, _ in self._centred
+                        for run in runs
+                    ],
+                    self._top,
+                    starts,
+                    ends,
+                )
+                trees = dict(zip([t for *_, ts in self._centred for t in ts], counts, strict=True))
+            counts = [trees[k, part] for part in BODY_PARTS]
             # ImprovedClassifier._hist's order: level after level, part after part, per set.
             col = offset
             for L in self.levels:
