@@ -65,6 +65,7 @@ from mocapdb.models.svm import (
     cv_table,
     distances,
     gram,
+    kept,
     kernel_scale,
     select_svm,
 )
@@ -478,8 +479,9 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
             decision = best.astype(object)
         else:
             svm = self.svm_
-            dist = nearest_distance(unit_roots(H), unit_roots(svm.H_fit_), self.y_fit_, pred)
-            K = gram(H, svm.H_fit_, svm.kernel, svm.gamma_)
+            fit_roots = kept(svm.H_fit_, "unit roots", lambda: unit_roots(svm.H_fit_))
+            dist = nearest_distance(unit_roots(H), fit_roots, self.y_fit_, pred)
+            K = gram(H, svm.H_fit_, svm.kernel, svm.gamma_, fitted=True)
             density = class_density(K, self.y_fit_, pred)
             novelty = self.novelty_.score(dist, margin, density)
             decision = np.where(novelty > self.novelty_.threshold_, UNKNOWN, best).astype(object)

@@ -19,6 +19,7 @@ from mocapdb.models.svm import (
     cv_table,
     distances,
     gram,
+    kept,
     kernel_scale,
     ovo_votes,
     select_svm,
@@ -160,7 +161,8 @@ class PoseHistogramSVM(ClassifierMixin, BaseEstimator):
         svcs = [self.svc_, *getattr(self, "ovr_", [])]
         cols = np.unique(np.concatenate([svc.support_ for svc in svcs]))
         K = np.zeros((len(H), len(self.H_fit_)))
-        K[:, cols] = gram(H, self.H_fit_[cols], self.kernel, self.gamma_)
+        support = kept(self.H_fit_, ("rows", cols.tobytes()), lambda: self.H_fit_[cols])
+        K[:, cols] = gram(H, support, self.kernel, self.gamma_, fitted=True)
         return K
 
     def _votes(self, H):

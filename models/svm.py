@@ -9,11 +9,13 @@ optimisation problem as ``SVC(kernel="rbf", gamma=gamma)``.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+import weakref
+from collections.abc import Callable, Iterable, Sequence
 
 import numpy as np
 from sklearn.metrics.pairwise import additive_chi2_kernel, euclidean_distances
 from sklearn.svm import SVC
+from sklearn.utils.extmath import row_norms
 
 __all__ = [
     "KERNELS",
@@ -22,6 +24,7 @@ __all__ = [
     "cv_table",
     "distances",
     "gram",
+    "kept",
     "kernel_scale",
     "ovo_votes",
     "select_svm",
@@ -32,20 +35,56 @@ __all__ = [
 KERNELS = ("rbf", "hellinger", "chi2")
 
 
-def distances(A: np.ndarray, B: np.ndarray, kernel: str) -> np.ndarray:
+def distances(A: np.ndarray, B: np.ndarray, kernel: str, *, fitted: bool = False) -> np.ndarray:
     """The distance inside ``kernel`` between the rows of ``A`` (m, d) and ``B`` (n, d), (m, n).
 
     Squared Euclidean for "rbf", squared Euclidean between square roots for "hellinger"
     (twice the summed squared Hellinger distances of the part histograms), chi-square
     ``sum (a - b)^2 / (a + b)`` for "chi2". The kernel is ``exp(-gamma * distance)``.
+    ``fitted=True`` says ``B`` is a fitted model's training matrix: what the distance needs
+    of ``B`` alone (for "hellinger", its square roots and their squared norms) is
+    :func:`kept`, not computed again for every call (the same values).
     """
     if kernel not in KERNELS:
         raise ValueError(f"'kernel' must be one of {KERNELS} (got {kernel!r})")
     if kernel == "chi2":
         return np.maximum(-additive_chi2_kernel(A, B), 0.0)
     if kernel == "hellinger":
+        if fitted:
+            # euclidean_distances' own float64 steps, without its checks of B every call.
+            root, norms = kept(B, "hellinger", lambda: _roots_and_norms(B))
+            A = np.sqrt(A).astype(np.float64, copy=False)
+            D = -2 * (A @ root.T)
+            D += row_norms(A, squared=True)[:, None]
+            D += norms[None, :]
+            return np.maximum(D, 0.0, out=D)
         A, B = np.sqrt(A), np.sqrt(B)
     return euclidean_distances(A, B, squared=True)
+
+
+def _roots_and_norms(B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    root = np.sqrt(B).astype(np.float64, copy=False)
+    return root, row_norms(root, squared=True)  # what euclidean_distances computes of it
+
+
+# Per fitted training matrix, by id while it lives (arrays are not hashable): the matrix
+# itself (to tell a new array at a reused id apart) and what kept() derived from it.
+_KEPT: dict[int, tuple[weakref.ref, dict]] = {}
+
+
+def kept(B: np.ndarray, key, compute: Callable[[], object]):
+    """``compute()``, a value derived from the array ``B`` alone, computed once per ``key``
+    and kept while ``B`` lives. For a fitted model's training matrix, which nothing writes
+    after the fit: a worker that labels or segments clip after clip with one model would
+    otherwise take the same square roots and norms of it for every clip."""
+    i = id(B)
+    entry = _KEPT.get(i)
+    if entry is None or entry[0]() is not B:
+        entry = _KEPT[i] = (weakref.ref(B, lambda _: _KEPT.pop(i, None)), {})
+    values = entry[1]
+    if key not in values:
+        values[key] = compute()
+    return values[key]
 
 
 def kernel_scale(D: np.ndarray) -> float:
@@ -57,9 +96,12 @@ def kernel_scale(D: np.ndarray) -> float:
     return 1.0 / mean if mean > 0 else 1.0
 
 
-def gram(A: np.ndarray, B: np.ndarray, kernel: str, gamma: float) -> np.ndarray:
-    """Kernel matrix ``exp(-gamma * distances(A, B, kernel))``, shape (m, n)."""
-    return np.exp(-gamma * distances(A, B, kernel))
+def gram(
+    A: np.ndarray, B: np.ndarray, kernel: str, gamma: float, *, fitted: bool = False
+) -> np.ndarray:
+    """Kernel matrix ``exp(-gamma * distances(A, B, kernel))``, shape (m, n) (``fitted``: see
+    :func:`distances`)."""
+    return np.exp(-gamma * distances(A, B, kernel, fitted=fitted))
 
 
 def select_svm(
