@@ -307,7 +307,13 @@ def euler_to_matrix(angles, axes: str) -> np.ndarray:
         raise ValueError(f"'angles' must have shape (n, {len(axes)}) (got {a.shape})")
     R = _elementary(_AXIS[axes[0]], a[:, 0])
     for i in range(1, len(axes)):
-        R = _elementary(_AXIS[axes[i]], a[:, i]) @ R
+        # R_i @ R mixes only rows j and k of R: two row updates instead of a stack of 3 x 3
+        # products (numpy's batched matmul of small matrices is slow; same values to ~1e-16).
+        j, k = (_AXIS[axes[i]] + 1) % 3, (_AXIS[axes[i]] + 2) % 3
+        c, s = np.cos(a[:, i, None]), np.sin(a[:, i, None])
+        row_j = R[:, j].copy()
+        R[:, j] = c * row_j - s * R[:, k]
+        R[:, k] = s * row_j + c * R[:, k]
     return R
 
 
@@ -444,7 +450,10 @@ def _frames(frames, layout: SkeletonLayout) -> np.ndarray:
 
 def _matrix(F: np.ndarray, bone: _Bone) -> np.ndarray:
     M = euler_to_matrix(F[:, bone.rot_cols], bone.rot_axes)
-    return M if bone.C is None else bone.C @ M @ bone.C.T
+    if bone.C is None:
+        return M
+    # C M C^T is linear in M: row-major, vec(C M C^T) = (C kron C) vec(M), one (n, 9) product.
+    return (M.reshape(len(M), 9) @ np.kron(bone.C, bone.C).T).reshape(-1, 3, 3)
 
 
 def bone_matrices(frames, layout: SkeletonLayout) -> dict[str, np.ndarray]:
