@@ -218,21 +218,23 @@ class RangeScorer:
         svc = svm.svc_
         if svm.kernel != "hellinger" or getattr(svm, "ovr_", None) or len(svc.classes_) < 3:
             return svm.class_margins(self.histograms(starts, ends))
-        root_sv, norm_sv, coef = _ovo_coefficients(svc, svm.H_fit_, dtype)
+        root_sv, norm_sv, coef, intercepts, firsts = _ovo_coefficients(svc, svm.H_fit_, dtype)
         R, cols = self._used_histograms(starts, ends, dtype, roots=True)
         # ||sqrt(h) - sqrt(s)||^2 = sum(h) + sum(s) - 2 sqrt(h) . sqrt(s): one product, on the
         # columns the ranges use. Every part-level block of a histogram sums to 1, so sum(h)
-        # is the number of blocks.
+        # is the number of blocks. The kernel in place, all in ``dtype``.
         blocks = len(self._encoders) * len(BODY_PARTS) * len(self.levels)
-        dot = R @ root_sv[cols]
-        K = np.exp(-svm.gamma_ * np.maximum((blocks + norm_sv) - 2.0 * dot, 0.0))
-        # libsvm's one-against-one decision values, as SVC.decision_function gives them.
-        dec = K @ coef + svc.intercept_
-        k = len(svc.classes_)
-        i, j = np.triu_indices(k, 1)  # libsvm's pair order
-        M = np.full((len(R), k, k), np.inf)
-        M[:, i, j], M[:, j, i] = dec, -dec
-        return M.min(axis=2)
+        K = R @ root_sv[cols]
+        K *= -2.0
+        K += blocks + norm_sv
+        np.maximum(K, 0.0, out=K)
+        K *= -svm.gamma_
+        np.exp(K, out=K)
+        # libsvm's one-against-one decision values (as SVC.decision_function gives them),
+        # signed towards each class in turn: its weakest win is the smallest of its run.
+        dec = K @ coef
+        dec += intercepts
+        return np.minimum.reduceat(dec, firsts, axis=1)
 
     def _keep(self, M: np.ndarray) -> np.ndarray:
         return M if self.columns is None else M[:, self.columns]
@@ -260,10 +262,13 @@ def _ovo_coefficients(svc, H_fit: np.ndarray, dtype):
 
 
 def _ovo_coefficients_of(svc, H_fit: np.ndarray, dtype):
-    """The support vectors' square roots (d, n_sv) in ``dtype``, their sums (n_sv,), and the
-    dual coefficients as one (n_sv, n_pairs) matrix: pair ``(i, j)`` weighs class ``i``'s
+    """What :meth:`RangeScorer.margins` needs of a fitted SVC, in ``dtype``: the support
+    vectors' square roots (d, n_sv), their sums (n_sv,), and the dual coefficients and
+    intercepts of every class's pairwise contests signed towards it, as one
+    (n_sv, n_classes * (n_classes - 1)) matrix and a vector, class after class (where each
+    class's columns start: the third and last values). Contest ``(i, j)`` weighs class ``i``'s
     support vectors by ``dual_coef_[j - 1]`` and class ``j``'s by ``dual_coef_[i]`` (libsvm's
-    layout), so that all decision values are one product."""
+    layout): all signed decision values are one product, each class's weakest a reduceat."""
     S = H_fit[svc.support_]
     k = len(svc.classes_)
     edges = np.r_[0, np.cumsum(svc.n_support_)]
@@ -275,8 +280,21 @@ def _ovo_coefficients_of(svc, H_fit: np.ndarray, dtype):
             coef[si, p] = svc.dual_coef_[j - 1, si]
             coef[sj, p] = svc.dual_coef_[i, sj]
             p += 1
+    i, j = np.triu_indices(k, 1)  # libsvm's pair order
+    # Class c's contests: the pairs (c, j) as they are, the pairs (i, c) negated.
+    towards = [np.r_[np.flatnonzero(i == c), len(i) + np.flatnonzero(j == c)] for c in range(k)]
+    order = np.concatenate(towards)
+    signed = np.hstack([coef, -coef])[:, order]
+    intercepts = np.r_[svc.intercept_, -svc.intercept_][order]
+    firsts = np.r_[0, np.cumsum([len(t) for t in towards])[:-1]]
     # Rows of the square roots are gathered per call (the columns a clip uses): C order.
-    return np.ascontiguousarray(np.sqrt(S).T, dtype=dtype), S.sum(axis=1), coef
+    return (
+        np.ascontiguousarray(np.sqrt(S).T, dtype=dtype),
+        S.sum(axis=1).astype(dtype),
+        np.asarray(signed, dtype=dtype),
+        intercepts.astype(dtype),
+        firsts,
+    )
 
 
 # What scorers derive from a fitted model, kept while the model lives: SVCs by weak key;
