@@ -413,6 +413,7 @@ class _Bone:
     rot_axes: str  # e.g. "xyz", in DOF order
     other_cols: tuple[int, ...]  # non-rotation DOFs (never the root translation)
     C: np.ndarray | None  # None for the root
+    CC: np.ndarray | None = None  # C kron C: C M C^T on M's row-major entries (see _matrix)
 
 
 @lru_cache(maxsize=64)
@@ -426,14 +427,16 @@ def _bones(layout: SkeletonLayout) -> tuple[_Bone, ...]:
         if not rot and not other:
             continue
         part = layout.columns[(rot or other)[0]][2]
-        C = None
+        C = CC = None
         if name != "root":
             ax, order = axes[name]
             vals = [[ax[_AXIS[c]] for c in order.lower()]]
             C = euler_to_matrix(vals, order)[0]
+            CC = np.kron(C, C)
             C.setflags(write=False)  # cached and shared between calls
+            CC.setflags(write=False)
         rot_axes = "".join(layout.columns[i][1][1] for i in rot)
-        out.append(_Bone(name, part, tuple(rot), rot_axes, tuple(other), C))
+        out.append(_Bone(name, part, tuple(rot), rot_axes, tuple(other), C, CC))
     return tuple(out)
 
 
@@ -453,7 +456,7 @@ def _matrix(F: np.ndarray, bone: _Bone) -> np.ndarray:
     if bone.C is None:
         return M
     # C M C^T is linear in M: row-major, vec(C M C^T) = (C kron C) vec(M), one (n, 9) product.
-    return (M.reshape(len(M), 9) @ np.kron(bone.C, bone.C).T).reshape(-1, 3, 3)
+    return (M.reshape(len(M), 9) @ bone.CC.T).reshape(-1, 3, 3)
 
 
 def bone_matrices(frames, layout: SkeletonLayout) -> dict[str, np.ndarray]:
