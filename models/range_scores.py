@@ -103,19 +103,19 @@ class RangeScorer:
         """The centred encoders' trees, grouped by the columns they read: per group and tree,
         the frames' side of every test (``Z - t'``, (n, nodes), float64) and ``Z`` summed up
         to each point ((n_points, nodes); a range's side is a mean of ``Z``), and the trees'
-        ``(encoder, part)``. ``Z = X @ W``: the root centroid cancels in
-        ``z(x) - z(m)``, so the trees of all sets on one representation and part share one
-        product, and the sums of ``Z`` are those of ``X`` times ``W``."""
+        ``(encoder, part)``. ``Z = X @ W``: the root centroid cancels in ``z(x) - z(m)``, so
+        the trees of all sets and parts on the same columns share one product, and the sums
+        of ``Z`` are those of ``X`` times ``W``."""
         groups = {}
         for k, (_, enc) in enumerate(self.est.encoders_):
             if _is_centred(enc.representation):
                 for part in BODY_PARTS:
                     cols = np.asarray(enc.columns_[part])
-                    key = (uncentred_name(enc.representation), part, cols.tobytes())
+                    key = (uncentred_name(enc.representation), cols.tobytes())
                     groups.setdefault(key, (cols, []))[1].append((k, part))
         a, b = self.points[0], self.points[-1]
         out = []
-        for (name, _, _), (cols, members) in groups.items():
+        for (name, _), (cols, members) in groups.items():
             planes = [
                 _planes(self.est.encoders_[k][1].trees_[part], self._top) for k, part in members
             ]
@@ -123,12 +123,16 @@ class RangeScorer:
             X = np.asarray(uncentred[name][:, cols], dtype=np.float64)
             run = np.zeros((len(self.points), X.shape[1]))
             run[1:] = np.add.reduceat(X[a:b], self.points[:-1] - a, axis=0)
-            np.cumsum(run, axis=0, out=run)
-            A = X @ W
-            A -= np.concatenate([centred_thresholds(*p) for p in planes])
-            # One contiguous block per tree, as the walk reads them.
-            sides = [np.ascontiguousarray(x) for x in np.hsplit(A, len(members))]
-            out.append((sides, np.hsplit(run @ W, len(members)), members))
+            Z, run = X @ W, np.cumsum(run, axis=0, out=run) @ W
+            nodes = W.shape[1] // len(members)
+            blocks = [slice(i, i + nodes) for i in range(0, W.shape[1], nodes)]
+            # Each tree's block of Z, less its thresholds, in an array of its own (as the
+            # walk reads it): one pass.
+            sides = [
+                np.subtract(Z[:, c], centred_thresholds(*p))
+                for c, p in zip(blocks, planes, strict=True)
+            ]
+            out.append((sides, [run[:, c] for c in blocks], members))
         return out
 
     def histograms(self, starts, ends, *, dtype=np.float64, roots=False) -> np.ndarray:
