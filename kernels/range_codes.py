@@ -85,11 +85,13 @@ def greedy_codes(Z: np.ndarray, t: np.ndarray, level: int) -> np.ndarray:
     """Greedy codes at ``level`` of frames with projections ``Z`` (n, 2**level - 1), see
     :func:`project`: ``encode_greedy`` of the uncentred vectors, int64 in ``[0, 2**level)``."""
     n, nodes = Z.shape
-    flat = (Z - t).ravel()
+    flat = np.ravel(Z)
     base = np.arange(n, dtype=np.int64) * nodes
     h = np.zeros(n, dtype=np.int64)
     for _ in range(level):
-        h = 2 * h + 1 + (flat[base + h] > 0)
+        # z > t exactly when z - t > 0 (IEEE subtraction is 0 only for equal values): only
+        # the nodes each frame reaches are compared, not every node's z - t.
+        h = 2 * h + 1 + (flat[base + h] > t[h])
     return h - (2**level - 1)
 
 
