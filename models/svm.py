@@ -77,10 +77,10 @@ def kept(B: np.ndarray, key, compute: Callable[[], object]):
     and kept while ``B`` lives. For a fitted model's training matrix, which nothing writes
     after the fit: a worker that labels or segments clip after clip with one model would
     otherwise take the same square roots and norms of it for every clip."""
-    i = id(B)
-    entry = _KEPT.get(i)
+    i, table = id(B), _KEPT  # the callback holds the dict, not the module's name for it:
+    entry = table.get(i)  # at interpreter exit the module's globals are gone first
     if entry is None or entry[0]() is not B:
-        entry = _KEPT[i] = (weakref.ref(B, lambda _: _KEPT.pop(i, None)), {})
+        entry = table[i] = (weakref.ref(B, lambda _: table.pop(i, None)), {})
     values = entry[1]
     if key not in values:
         values[key] = compute()
