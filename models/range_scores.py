@@ -7,7 +7,9 @@ once per range that holds it, some 30 times. :class:`RangeScorer` projects each 
 on every decision plane of every codebook tree and gets each range's codeword counts from
 prefix sums (:mod:`mocapdb.kernels.range_codes`), centred on the range's mean where the
 representation is centred. The histograms equal the model's own on each range's features,
-up to floating-point rounding of decisions within ~1e-6 of a plane.
+up to floating-point rounding of decisions within ~1e-6 of a plane. The kernel's products run
+over the codewords some range of the clip uses (a clip uses about a third of the range
+classifier's), and margins already computed for a range are not computed again.
 """
 
 from __future__ import annotations

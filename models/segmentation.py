@@ -26,7 +26,9 @@ Cost: both models score their thousands of candidates through a
 codebook plane and gets each range's histogram from running sums (each centred range's
 codes by a walk on those projections, :mod:`mocapdb.kernels.range_codes`), instead of
 encoding every candidate's frames again (``bench/segment_speed.py`` times both). The range
-classifier's Hellinger products run in float32: they only rank candidate cuts.
+classifier's Hellinger products run in float32: they only rank candidate cuts. The products
+skip the codewords a clip never uses, and stage 2 gets the range classifier's margins of the
+ranges stage 1 scored (about 70% of them) from the scorer's memo.
 """
 
 from __future__ import annotations
