@@ -7,7 +7,9 @@ once per range that holds it, some 30 times. :class:`RangeScorer` projects each 
 on every decision plane of every codebook tree and gets each range's codeword counts from
 prefix sums (:mod:`mocapdb.kernels.range_codes`), centred on the range's mean where the
 representation is centred. The histograms equal the model's own on each range's features,
-up to floating-point rounding of decisions within ~1e-6 of a plane.
+up to floating-point rounding of decisions within ~1e-6 of a plane. The kernel's products run
+over the codewords some range of the clip uses (a clip uses about a third of the range
+classifier's), and margins already computed for a range are not computed again.
 """
 
 from __future__ import annotations
@@ -67,68 +69,72 @@ class RangeScorer:
         segment = np.repeat(np.arange(len(gaps)), gaps)  # frame -> interval between points
         a, b = self.points[0], self.points[-1]
         bins = 2**self._top
-        # Per encoder: ("centred", [(Z - t', Z summed up to each point)] per part), or
-        # ("uncentred", running pyramid counts at the points in the histogram's column order).
+        # Per encoder: ("centred", None, None) (its trees are in ``_centred``), or
+        # ("uncentred", running pyramid counts at the points of the columns the clip uses, in
+        # the histogram's column order, and those columns).
         self._encoders = []
-        centred_z = self._centred_projections(uncentred)
-        for k, (_, enc) in enumerate(est.encoders_):
+        self._centred = self._centred_groups(uncentred)
+        for _, enc in est.encoders_:
+            if _is_centred(enc.representation):
+                self._encoders.append(("centred", None, None))
+                continue
             X = uncentred[uncentred_name(enc.representation)]
-            centred = _is_centred(enc.representation)
             per_part = []
             for part in BODY_PARTS:
                 origin, W, t = _planes(enc.trees_[part], self._top)
-                if centred:
-                    Z = centred_z[k, part]
-                    run = np.zeros((len(self.points), W.shape[1]))
-                    run[1:] = np.add.reduceat(
-                        Z[a:b], self.points[:-1] - a, axis=0, dtype=np.float64
-                    )
-                    # The frames' side of each test, and Z summed up to each point (the
-                    # ranges' side is a mean of Z).
-                    Z -= centred_thresholds(origin, W, t)
-                    per_part.append((Z, np.cumsum(run, axis=0, out=run)))
-                else:
-                    Z = project(X[:, enc.columns_[part]], origin, W)
-                    codes = greedy_codes(Z[a:b], t, self._top)
-                    # float32 holds these integer counts exactly (n_frames < 2**24).
-                    run = np.zeros((len(self.points), bins), dtype=np.float32)
-                    run[1:] = np.bincount(
-                        segment * bins + codes, minlength=len(gaps) * bins
-                    ).reshape(-1, bins)
-                    per_part.append(np.cumsum(run, axis=0, out=run))
-            if centred:
-                self._encoders.append(("centred", per_part))
-            else:
-                pyramid = [_coarsen(per_part, L) for L in self.levels]
-                self._encoders.append(("uncentred", np.hstack([b for p in pyramid for b in p])))
-        self._widths = [
-            (
-                data.shape[1]
-                if kind == "uncentred"
-                else len(BODY_PARTS) * sum(2**L for L in self.levels)
-            )
-            for kind, data in self._encoders
-        ]
+                codes = greedy_codes(
+                    project(X[:, enc.columns_[part]], origin, W)[a:b], t, self._top
+                )
+                # float32 holds these integer counts exactly (n_frames < 2**24).
+                run = np.zeros((len(self.points), bins), dtype=np.float32)
+                run[1:] = np.bincount(segment * bins + codes, minlength=len(gaps) * bins).reshape(
+                    -1, bins
+                )
+                per_part.append(np.cumsum(run, axis=0, out=run))
+            pyramid = np.hstack([b for L in self.levels for b in _coarsen(per_part, L)])
+            # Codewords the clip never uses are zero in every range: left out of the products
+            # (a clip uses about a third of the range classifier's).
+            used = np.flatnonzero(pyramid[-1] != pyramid[0])
+            self._encoders.append(("uncentred", np.ascontiguousarray(pyramid[:, used]), used))
+        # Where each encoder's block starts in the histogram (every block is as wide).
+        width = len(BODY_PARTS) * sum(2**L for L in self.levels)
+        self._offsets = width * np.arange(len(self._encoders) + 1)
+        self._margins_seen: dict = {}  # dtype -> (sorted range keys, their margins)
 
-    def _centred_projections(self, uncentred) -> dict:
-        """``X @ W`` (float64) per centred encoder and part. The root centroid cancels in
-        ``z(x) - z(m)``, so the trees of all sets on one representation and part share one
-        product."""
+    def _centred_groups(self, uncentred) -> list[tuple[list, list, list]]:
+        """The centred encoders' trees, grouped by the columns they read: per group and tree,
+        the frames' side of every test (``Z - t'``, (n, nodes), float64) and ``Z`` summed up
+        to each point ((n_points, nodes); a range's side is a mean of ``Z``), and the trees'
+        ``(encoder, part)``. ``Z = X @ W``: the root centroid cancels in ``z(x) - z(m)``, so
+        the trees of all sets and parts on the same columns share one product, and the sums
+        of ``Z`` are those of ``X`` times ``W``."""
         groups = {}
         for k, (_, enc) in enumerate(self.est.encoders_):
             if _is_centred(enc.representation):
                 for part in BODY_PARTS:
                     cols = np.asarray(enc.columns_[part])
-                    key = (uncentred_name(enc.representation), part, cols.tobytes())
-                    groups.setdefault(key, (cols, []))[1].append(k)
-        out = {}
-        for (name, part, _), (cols, members) in groups.items():
-            planes = [_planes(self.est.encoders_[k][1].trees_[part], self._top)[1] for k in members]
-            Z = np.asarray(uncentred[name][:, cols], dtype=np.float64) @ np.hstack(planes).astype(
-                np.float64
-            )
-            for k, block in zip(members, np.split(Z, len(members), axis=1), strict=True):
-                out[k, part] = np.ascontiguousarray(block)
+                    key = (uncentred_name(enc.representation), cols.tobytes())
+                    groups.setdefault(key, (cols, []))[1].append((k, part))
+        a, b = self.points[0], self.points[-1]
+        out = []
+        for (name, _), (cols, members) in groups.items():
+            planes = [
+                _planes(self.est.encoders_[k][1].trees_[part], self._top) for k, part in members
+            ]
+            W = np.hstack([w for _, w, _ in planes]).astype(np.float64)
+            X = np.asarray(uncentred[name][:, cols], dtype=np.float64)
+            run = np.zeros((len(self.points), X.shape[1]))
+            run[1:] = np.add.reduceat(X[a:b], self.points[:-1] - a, axis=0)
+            Z, run = X @ W, np.cumsum(run, axis=0, out=run) @ W
+            nodes = W.shape[1] // len(members)
+            blocks = [slice(i, i + nodes) for i in range(0, W.shape[1], nodes)]
+            # Each tree's block of Z, less its thresholds, in an array of its own (as the
+            # walk reads it): one pass.
+            sides = [
+                np.subtract(Z[:, c], centred_thresholds(*p))
+                for c, p in zip(blocks, planes, strict=True)
+            ]
+            out.append((sides, [run[:, c] for c in blocks], members))
         return out
 
     def histograms(self, starts, ends, *, dtype=np.float64, roots=False) -> np.ndarray:
@@ -136,6 +142,13 @@ class RangeScorer:
         among ``points``), shape (m, n_features), in the column order of
         :meth:`ImprovedClassifier.transform`; ``roots`` gives their square roots (what the
         Hellinger kernel reads), in ``dtype``."""
+        H, cols = self._used_histograms(starts, ends, dtype, roots)
+        out = np.zeros((len(H), self._offsets[-1]), dtype=dtype)
+        out[:, cols] = H
+        return out
+
+    def _on_points(self, starts, ends):
+        """``starts, ends`` as int64 arrays and their indices in ``points``."""
         starts, ends = np.asarray(starts, dtype=np.int64), np.asarray(ends, dtype=np.int64)
         si, ei = np.searchsorted(self.points, starts), np.searchsorted(self.points, ends)
         last = len(self.points) - 1
@@ -143,53 +156,91 @@ class RangeScorer:
             self.points[np.minimum(ei, last)] != ends
         ):
             raise ValueError("every range must start and end at one of the scorer's 'points'")
+        return starts, ends, si, ei
+
+    def _used_histograms(self, starts, ends, dtype, roots) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`histograms` on the columns some range uses, (m, n_used), and those columns
+        (increasing): the others are zero."""
+        starts, ends, si, ei = self._on_points(starts, ends)
         inv_length = 1.0 / (ends - starts).astype(np.float64)[:, None]
-        # Filled block by block: one pass, in the precision the kernel's product wants.
-        out = np.empty((len(starts), sum(self._widths)), dtype=dtype)
-        col = 0
-        for (kind, data), width in zip(self._encoders, self._widths, strict=True):
+        blocks, cols, trees = [], [], None
+        for k, ((kind, data, used), offset) in enumerate(
+            zip(self._encoders, self._offsets[:-1], strict=True)
+        ):
             if kind == "uncentred":
-                counts = data[ei] - data[si]  # exact
-                np.multiply(counts, inv_length.astype(dtype), out=out[:, col : col + width])
-                col += width
+                # Exact counts, then one product in the precision the kernel's product wants.
+                blocks.append(np.multiply(data[ei] - data[si], inv_length.astype(dtype)))
+                cols.append(offset + used)
                 continue
-            counts = centred_range_counts(
-                [A for A, _ in data],
-                [(run[ei] - run[si]) * inv_length for _, run in data],
-                self._top,
-                starts,
-                ends,
-            )
-            counts = [x * inv_length for x in counts]
+            if trees is None:  # every centred tree at once: one walk over the pairs
+                counts = centred_range_counts(
+                    [A for As, _, _ in self._centred for A in As],
+                    [
+                        (run[ei] - run[si]) * inv_length
+                        for _, runs, _ in self._centred
+                        for run in runs
+                    ],
+                    self._top,
+                    starts,
+                    ends,
+                )
+                trees = dict(zip([t for *_, ts in self._centred for t in ts], counts, strict=True))
+            counts = [trees[k, part] for part in BODY_PARTS]
             # ImprovedClassifier._hist's order: level after level, part after part, per set.
+            col = offset
             for L in self.levels:
                 for block in _coarsen(counts, L):
-                    out[:, col : col + block.shape[1]] = block
+                    used = np.flatnonzero(block.any(axis=0))
+                    blocks.append(block[:, used] * inv_length)
+                    cols.append(col + used)
                     col += block.shape[1]
-        return np.sqrt(out, out=out) if roots else out
+        H = np.concatenate(blocks, axis=1, dtype=dtype)
+        return (np.sqrt(H, out=H) if roots else H), np.concatenate(cols)
 
     def margins(self, starts, ends, *, dtype=np.float64) -> np.ndarray:
         """Every class's weakest pairwise win on each range, (m, n_classes) (see
         :meth:`ImprovedClassifier.class_margins`). ``dtype=np.float32`` computes the
-        Hellinger kernel's matrix product in single precision (twice as fast)."""
+        Hellinger kernel's matrix product in single precision (twice as fast). Ranges scored
+        before (in this dtype) are not scored again: the segmenter's second stage asks again
+        about most of the first stage's."""
+        starts, ends, _, _ = self._on_points(starts, ends)
+        span = int(self.points[-1]) + 1
+        key = starts * span + ends
+        keys, rows = self._margins_seen.get(np.dtype(dtype).str, (key[:0], None))
+        new = np.setdiff1d(key, keys)  # sorted, unique
+        if len(new):
+            M = self._keep(self._margins(new // span, new % span, dtype))
+            keys = np.r_[keys, new]
+            rows = M if rows is None else np.vstack([rows, M])
+            order = np.argsort(keys, kind="stable")
+            keys, rows = keys[order], rows[order]
+            self._margins_seen[np.dtype(dtype).str] = (keys, rows)
+        if rows is None:  # no range asked, none seen
+            return self._keep(self._margins(starts, ends, dtype))
+        return rows[np.searchsorted(keys, key)]
+
+    def _margins(self, starts, ends, dtype) -> np.ndarray:
         svm = self.est.svm_
         svc = svm.svc_
         if svm.kernel != "hellinger" or getattr(svm, "ovr_", None) or len(svc.classes_) < 3:
-            return self._keep(svm.class_margins(self.histograms(starts, ends)))
-        root_sv, norm_sv, coef = _ovo_coefficients(svc, svm.H_fit_, dtype)
-        R = self.histograms(starts, ends, dtype=dtype, roots=True)
-        # ||sqrt(h) - sqrt(s)||^2 = sum(h) + sum(s) - 2 sqrt(h) . sqrt(s): one product. Every
-        # part-level block of a histogram sums to 1, so sum(h) is the number of blocks.
+            return svm.class_margins(self.histograms(starts, ends))
+        root_sv, norm_sv, coef, intercepts, firsts = _ovo_coefficients(svc, svm.H_fit_, dtype)
+        R, cols = self._used_histograms(starts, ends, dtype, roots=True)
+        # ||sqrt(h) - sqrt(s)||^2 = sum(h) + sum(s) - 2 sqrt(h) . sqrt(s): one product, on the
+        # columns the ranges use. Every part-level block of a histogram sums to 1, so sum(h)
+        # is the number of blocks. The kernel in place, all in ``dtype``.
         blocks = len(self._encoders) * len(BODY_PARTS) * len(self.levels)
-        dot = R @ root_sv
-        K = np.exp(-svm.gamma_ * np.maximum((blocks + norm_sv) - 2.0 * dot, 0.0))
-        # libsvm's one-against-one decision values, as SVC.decision_function gives them.
-        dec = K @ coef + svc.intercept_
-        k = len(svc.classes_)
-        i, j = np.triu_indices(k, 1)  # libsvm's pair order
-        M = np.full((len(R), k, k), np.inf)
-        M[:, i, j], M[:, j, i] = dec, -dec
-        return self._keep(M.min(axis=2))
+        K = R @ root_sv[cols]
+        K *= -2.0
+        K += blocks + norm_sv
+        np.maximum(K, 0.0, out=K)
+        K *= -svm.gamma_
+        np.exp(K, out=K)
+        # libsvm's one-against-one decision values (as SVC.decision_function gives them),
+        # signed towards each class in turn: its weakest win is the smallest of its run.
+        dec = K @ coef
+        dec += intercepts
+        return np.minimum.reduceat(dec, firsts, axis=1)
 
     def _keep(self, M: np.ndarray) -> np.ndarray:
         return M if self.columns is None else M[:, self.columns]
@@ -217,10 +268,13 @@ def _ovo_coefficients(svc, H_fit: np.ndarray, dtype):
 
 
 def _ovo_coefficients_of(svc, H_fit: np.ndarray, dtype):
-    """The support vectors' square roots (d, n_sv) in ``dtype``, their sums (n_sv,), and the
-    dual coefficients as one (n_sv, n_pairs) matrix: pair ``(i, j)`` weighs class ``i``'s
+    """What :meth:`RangeScorer.margins` needs of a fitted SVC, in ``dtype``: the support
+    vectors' square roots (d, n_sv), their sums (n_sv,), and the dual coefficients and
+    intercepts of every class's pairwise contests signed towards it, as one
+    (n_sv, n_classes * (n_classes - 1)) matrix and a vector, class after class (where each
+    class's columns start: the third and last values). Contest ``(i, j)`` weighs class ``i``'s
     support vectors by ``dual_coef_[j - 1]`` and class ``j``'s by ``dual_coef_[i]`` (libsvm's
-    layout), so that all decision values are one product."""
+    layout): all signed decision values are one product, each class's weakest a reduceat."""
     S = H_fit[svc.support_]
     k = len(svc.classes_)
     edges = np.r_[0, np.cumsum(svc.n_support_)]
@@ -232,7 +286,21 @@ def _ovo_coefficients_of(svc, H_fit: np.ndarray, dtype):
             coef[si, p] = svc.dual_coef_[j - 1, si]
             coef[sj, p] = svc.dual_coef_[i, sj]
             p += 1
-    return np.sqrt(S).T.astype(dtype), S.sum(axis=1), coef
+    i, j = np.triu_indices(k, 1)  # libsvm's pair order
+    # Class c's contests: the pairs (c, j) as they are, the pairs (i, c) negated.
+    towards = [np.r_[np.flatnonzero(i == c), len(i) + np.flatnonzero(j == c)] for c in range(k)]
+    order = np.concatenate(towards)
+    signed = np.hstack([coef, -coef])[:, order]
+    intercepts = np.r_[svc.intercept_, -svc.intercept_][order]
+    firsts = np.r_[0, np.cumsum([len(t) for t in towards])[:-1]]
+    # Rows of the square roots are gathered per call (the columns a clip uses): C order.
+    return (
+        np.ascontiguousarray(np.sqrt(S).T, dtype=dtype),
+        S.sum(axis=1).astype(dtype),
+        np.asarray(signed, dtype=dtype),
+        intercepts.astype(dtype),
+        firsts,
+    )
 
 
 # What scorers derive from a fitted model, kept while the model lives: SVCs by weak key;
