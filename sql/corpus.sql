@@ -84,5 +84,5 @@ SELECT c.subject, c.format, c.fps, s.bone_order FROM clips c JOIN skeletons s US
 WHERE c.clip_id = $clip_id;
 
 -- name: clip_files -> rows
--- (clip_id, frames file relative to the frames folder, fps) of a list of clips.
-SELECT clip_id, frames_file, fps FROM clips WHERE clip_id IN (SELECT unnest($clip_ids));
+-- (clip_id, frames file relative to the frames folder, fps, frames) of a list of clips.
+SELECT clip_id, frames_file, fps, n_frames FROM clips WHERE clip_id IN (SELECT unnest($clip_ids));

@@ -105,10 +105,11 @@ class Executor:
     def map(self, fn: Callable, tasks: Iterable) -> Iterator:
         tasks = list(tasks)
         if self._processes(len(tasks)) is not None:
-            # Fewer, larger pickles: a worker takes several clips at a time.
-            chunk = max(1, len(tasks) // (4 * self.spec.n_workers))
+            # One task at a time: a map's tasks are long (a clip to segment is seconds of
+            # work, of very uneven lengths), and a chunk of several leaves its worker
+            # finishing it alone while the others idle.
             with _worker_deaths():
-                yield from self._pool.map(fn, tasks, chunksize=chunk)
+                yield from self._pool.map(fn, tasks)
         elif self._client is not None:
             futures = self._client.map(fn, tasks, pure=False)
             for future in futures:

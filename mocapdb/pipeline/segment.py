@@ -86,6 +86,9 @@ def segment_clips(
     subjects = clip_subjects(corpus, clip_ids)
     info = {r[0]: r for r in corpus.q.corpus.clip_files(clip_ids=list(clip_ids))}
     layouts = Layouts(corpus)
+    # Longest first: a clip is one task of seconds, and a long clip started last would run
+    # alone at the end while the other workers idle.
+    clip_ids = sorted(clip_ids, key=lambda c: -info[c][3])
     tasks = [
         SegmentTask(
             clip,
