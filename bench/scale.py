@@ -127,6 +127,7 @@ class Reader(threading.Thread):
         super().__init__(daemon=True)
         self.db, self.every_s, self.stop = db, every_s, threading.Event()
         self.latencies: list[float] = []
+        self.started: list[float] = []  # perf_counter at each answered query's start
         self.failures = 0
 
     def run(self):
@@ -144,6 +145,7 @@ class Reader(threading.Thread):
             except mocapdb.errors.MocapdbError:
                 continue  # the job is creating the database
             self.latencies.append(time.perf_counter() - t)
+            self.started.append(t)
 
 
 def run_job(source: Path, db: Path, labels: Path, extra=(), reader=False) -> dict:
@@ -157,6 +159,7 @@ def run_job(source: Path, db: Path, labels: Path, extra=(), reader=False) -> dic
     if poll:
         poll.start()
     steps: dict[str, float] = {}
+    ends: list[tuple[float, str]] = []  # (perf_counter at a step's line, step)
     last = t0
     lines = []
     for line in proc.stderr:
@@ -167,6 +170,7 @@ def run_job(source: Path, db: Path, labels: Path, extra=(), reader=False) -> dic
             # A step's line comes when it ends (segment prints one per clip): the time
             # since the previous line is that step's.
             steps[step] = steps.get(step, 0.0) + now - last
+            ends.append((now, step))
             last = now
     rc = proc.wait()
     wall = time.perf_counter() - t0
@@ -183,8 +187,14 @@ def run_job(source: Path, db: Path, labels: Path, extra=(), reader=False) -> dic
             "failed": poll.failures,
             "median_s": statistics.median(lat) if lat else None,
             "max_s": max(lat) if lat else None,
+            "max_during": _step_at(ends, poll.started[lat.index(max(lat))]) if lat else None,
         }
     return out
+
+
+def _step_at(ends: list[tuple[float, str]], t: float) -> str:
+    """The step running at ``t``: the first whose line came after it."""
+    return next((step for end, step in ends if end >= t), "after the last step")
 
 
 def n_clips(db: Path) -> int:
@@ -218,6 +228,7 @@ def main(argv=None):
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--work", type=Path, default=Path("/tmp/mocapdb-scale"))
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "scale.json")
+    ap.add_argument("--keep", action="store_true", help="keep the last scale's database")
     args = ap.parse_args(argv)
     scales = [int(s) for s in args.scales.split(",") if s]  # "": the executor runs only
     labels = args.data / "hdm05" / "labels.csv"
@@ -244,6 +255,8 @@ def main(argv=None):
             f"+x1 {added['wall_s']:.1f} s; reader {empty.get('reader')}",
             flush=True,
         )
+        if args.keep and s == scales[-1]:
+            continue
         db.unlink()
         shutil.rmtree(src)
         for leftover in args.work.glob(f"x{s}.duckdb*"):

@@ -39,7 +39,7 @@ import duckdb
 from mocapdb import sql, stored
 from mocapdb.errors import DatabaseLockedError, MocapdbError
 from mocapdb.udfs.register import register_all
-from mocapdb.writer_lock import WriterLock
+from mocapdb.writer_lock import ReaderWaiting, WriterLock, let_readers_in
 
 MEMORY = ":memory:"
 _OWNER_FILE = ".mocapdb-owner"
@@ -279,7 +279,8 @@ def connect(path=MEMORY, *, read_only: bool = False, wait_s: float = 0.0) -> Cor
     # a reader may hold for a moment.
     writer_lock = WriterLock(file).acquire() if file is not None and not read_only else None
     try:
-        con = _open_waiting(MEMORY if memory else str(file), path, read_only, wait_s)
+        con = _open_reader(file, path, wait_s) if read_only and file is not None else None
+        con = con or _open_waiting(MEMORY if memory else str(file), path, read_only, wait_s)
     except BaseException:
         if writer_lock is not None:
             writer_lock.release()
@@ -319,6 +320,8 @@ def _configure(con: duckdb.DuckDBPyConnection, db_dir: Path) -> None:
 
 def _reopen(corpus: Corpus) -> duckdb.DuckDBPyConnection:
     """A released Corpus's connection, opened again as :func:`connect` left it."""
+    if not corpus.read_only:
+        let_readers_in(corpus.path, REOPEN_WAIT_S)
     con = _open_waiting(str(corpus.path), corpus.path, corpus.read_only, REOPEN_WAIT_S)
     try:
         _configure(con, corpus.db_dir)
@@ -326,6 +329,18 @@ def _reopen(corpus: Corpus) -> duckdb.DuckDBPyConnection:
         con.close()
         raise
     return con
+
+
+def _open_reader(file: Path, path, wait_s: float) -> duckdb.DuckDBPyConnection:
+    """A read-only connection; a reader that has to wait says so (ReaderWaiting), so that a
+    job between two commits lets it in first instead of reopening the file at once."""
+    try:
+        return _open_waiting(str(file), path, True, 0.0)
+    except DatabaseLockedError:
+        if wait_s <= 0:
+            raise
+    with ReaderWaiting(file):
+        return _open_waiting(str(file), path, True, wait_s)
 
 
 def _open_waiting(target: str, path, read_only: bool, wait_s: float):
@@ -346,7 +361,7 @@ def _open_waiting(target: str, path, read_only: bool, wait_s: float):
         except duckdb.Error as e:
             raise MocapdbError(f"cannot open database {path}: {e}") from e
         time.sleep(pause)
-        pause = min(pause * 2, 1.0)
+        pause = min(pause * 2, 0.25)  # a reader gets in soon after a writer lets it
 
 
 def _open(target: str, read_only: bool) -> duckdb.DuckDBPyConnection:

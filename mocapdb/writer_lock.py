@@ -85,3 +85,63 @@ def _read_holder(fd: int) -> str:
     except OSError:
         return ""
     return f": {text}" if text else ""
+
+
+# -- readers first ---------------------------------------------------------------------------
+#
+# A job releases the file between its transactions, but with its workers a batch ahead it
+# reopens it at once after each commit: a reader that retries every so often could miss
+# every such gap for many seconds. So a reader waiting for the file says so, with a shared
+# flock on ``<db file>.readers`` held while it tries to open; a writer about to reopen the
+# file lets any such reader in first (bounded). No reader waiting: no cost.
+
+
+def readers_path(db_file: Path) -> Path:
+    return db_file.with_name(db_file.name + ".readers")
+
+
+class ReaderWaiting:
+    """Held by a reader while it waits to open ``db_file`` (a context manager)."""
+
+    def __init__(self, db_file: Path):
+        self.path = readers_path(db_file)
+        self._fd = None
+
+    def __enter__(self) -> ReaderWaiting:
+        if fcntl is None:
+            return self
+        try:
+            self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            fcntl.flock(self._fd, fcntl.LOCK_SH)
+        except OSError:  # a read-only folder: the reader just waits its turn
+            self.__exit__()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+
+def let_readers_in(db_file: Path, timeout_s: float) -> None:
+    """Before a writer reopens ``db_file``: wait (at most ``timeout_s``) while readers are
+    waiting to open it; they hold the file briefly, then the writer's open waits for them."""
+    if fcntl is None:
+        return
+    path = readers_path(db_file)
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return  # no reader ever waited here
+    try:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                return  # nobody waiting (closing the descriptor drops the lock)
+            except BlockingIOError:
+                if time.monotonic() > deadline:
+                    return
+                time.sleep(0.01)
+    finally:
+        os.close(fd)

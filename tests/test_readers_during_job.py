@@ -119,3 +119,43 @@ def test_a_released_corpus_reopens_on_its_next_statement(tmp_path):
     corpus.close()
     with pytest.raises(mocapdb.errors.MocapdbError, match="closed"):
         corpus.execute("SELECT 1")
+
+
+BUSY_WRITER = """
+import sys, time
+import mocapdb
+db = mocapdb.connect(sys.argv[1])
+db.execute("CREATE TABLE IF NOT EXISTS ticks (t DOUBLE)")
+print("ready", flush=True)
+end = time.monotonic() + float(sys.argv[2])
+while time.monotonic() < end:  # commit, release, reopen at once: a job a batch ahead
+    with db.transaction():
+        db.execute("INSERT INTO ticks VALUES (?)", [time.monotonic()])
+        time.sleep(0.3)  # a batch's commit at a large scale
+    db.release()
+db.close()
+"""
+
+
+def test_a_waiting_reader_gets_in_between_commits_made_back_to_back(tmp_path):
+    """A writer that reopens the file the moment it released it leaves gaps of microseconds;
+    a reader that has to wait says so, and the writer lets it in at its next reopen."""
+    db = tmp_path / "busy.duckdb"
+    writer = subprocess.Popen(
+        [sys.executable, "-c", BUSY_WRITER, str(db), "40"], stdout=subprocess.PIPE, text=True
+    )
+    try:
+        assert writer.stdout.readline().strip() == "ready"
+        waits = []
+        for _ in range(5):
+            t = time.monotonic()
+            corpus = mocapdb.connect(db, read_only=True, wait_s=10)
+            n = corpus.execute("SELECT count(*) FROM ticks").fetchone()[0]
+            corpus.close()
+            waits.append(time.monotonic() - t)
+            assert n >= 1
+        assert writer.poll() is None, "the writer ended before the readers were done"
+        assert max(waits) < 3, waits  # a commit is 0.3 s; a reader waits for about one
+    finally:
+        writer.kill()
+        writer.wait()
