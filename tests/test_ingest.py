@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 
@@ -230,9 +231,17 @@ def test_kill_minus_9_mid_ingest_then_rerun(data_dir, tmp_path):
     # Clips are committed BATCH files at a time, so the 432 files take 4 commits: kill at
     # a random moment after the run's first commit (the second run starts from what the
     # first left, its own first commit adds a batch).
+    # On a busy machine a run may end before the kill lands: then start again from empty,
+    # up to four runs in all.
     assert 432 > 3 * BATCH
     n_clips = 0
-    for seed in range(2):
+    for seed in range(4):
+        if seed >= 2 and killed_with_partial:
+            break
+        if n_clips == 432:
+            for f in tmp_path.glob("k.duckdb*"):
+                shutil.rmtree(f) if f.is_dir() else f.unlink()
+            n_clips = 0
         killed, _ = kill_when(cmd, rows_at_least(db, "clips", n_clips + 1), extra_s=0.3, seed=seed)
         con = mocapdb.connect(db)
         n_clips = counts(con)[0]
