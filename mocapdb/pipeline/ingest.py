@@ -156,9 +156,9 @@ class _Run:
         if any(j.task is not None for j in jobs):
             self.db.release()  # workers parse files: readers may open the database meanwhile
         batches = list(_batches(jobs, BATCH))
-        parsed = executor.stream(parse_file, ([j.task for j in b if j.task] for b in batches))
-        for batch, results in zip(batches, parsed, strict=True):
-            tasks = [j.task for j in batch if j.task is not None]
+        tasks_of = [[j.task for j in batch if j.task is not None] for batch in batches]
+        parsed = executor.stream(parse_file, tasks_of)
+        for batch, tasks, results in zip(batches, tasks_of, parsed, strict=True):
             by_job = iter(results)
             out, redo = _Out(), []
             for job in batch:
