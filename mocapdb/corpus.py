@@ -279,8 +279,10 @@ def connect(path=MEMORY, *, read_only: bool = False, wait_s: float = 0.0) -> Cor
     # a reader may hold for a moment.
     writer_lock = WriterLock(file).acquire() if file is not None and not read_only else None
     try:
-        con = _open_reader(file, path, wait_s) if read_only and file is not None else None
-        con = con or _open_waiting(MEMORY if memory else str(file), path, read_only, wait_s)
+        if read_only and file is not None:
+            con = _open_reader(file, path, wait_s)
+        else:
+            con = _open_waiting(MEMORY if memory else str(file), path, read_only, wait_s)
     except BaseException:
         if writer_lock is not None:
             writer_lock.release()
