@@ -57,8 +57,8 @@ class ParseTask:
     # this file's own bone order, its skeleton rows returned.
     subject: Subject | None = None
     refuse: str | None = None  # why the file may not go in, reported after it was hashed
-    # Whether to return a new subject's skeleton rows: asked of its first file only (the
-    # driver asks again, in file order, if that one cannot go in).
+    # Whether to return a new subject's skeleton rows: asked of its first file only (if
+    # that one cannot go in, the driver builds them for the next, new_subject_rows).
     skeleton_rows: bool = True
 
 
@@ -153,9 +153,9 @@ def _asf(path: Path, limits: ReadLimits, *stat_key) -> Skeleton:
 
 @functools.lru_cache(maxsize=64)
 def _skeleton_rows(subject: str, asf: Path, limits: ReadLimits, stat_key, bone_order) -> dict:
-    # Until the driver has decided a new subject, every one of its files returns the rows
-    # (the first good one's are kept): built and the ASF hashed once per worker, not per file.
-    # The rows are never modified, so the cached dicts may be shared.
+    # Built and the ASF hashed once per worker and subject (a subject's first file, and the
+    # driver's new_subject_rows). The rows are never modified, so the cached dicts may be
+    # shared.
     return skeleton_rows(subject, _asf(asf, limits, *stat_key), _hash(asf), bone_order)
 
 
