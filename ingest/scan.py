@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -86,16 +87,9 @@ def scan_amc_files(paths) -> tuple[list[Path], list[ParseError]]:
     without a word."""
     out: dict[Path, None] = {}
     errors: list[ParseError] = []
-    folders: dict[Path, Path] = {}  # each folder resolved once, not once per file in it
     for p in map(Path, paths):
         if p.is_dir():
-            for f in sorted(p.rglob("*")):
-                if not is_amc(f):
-                    continue
-                if f.is_file():
-                    out[_resolved_in(f, folders)] = None
-                elif f.is_symlink():
-                    errors.append(_unreadable(f))
+            _scan_folder(p, out, errors)
         elif p.exists() or p.is_symlink():
             if not is_amc(p):
                 raise ParseError(
@@ -109,13 +103,48 @@ def scan_amc_files(paths) -> tuple[list[Path], list[ParseError]]:
     return list(out), errors
 
 
-def _resolved_in(f: Path, folders: dict[Path, Path]) -> Path:
-    """``f`` resolved, its folder's resolution cached (a re-run lists every file)."""
-    if f.is_symlink():
-        return _resolved(f)
-    if f.parent not in folders:
-        folders[f.parent] = _resolved(f.parent)
-    return folders[f.parent] / f.name
+def _scan_folder(top: Path, out: dict[Path, None], errors: list[ParseError]) -> None:
+    """The motion files under ``top`` into ``out`` (resolved), in path order; symlinked
+    folders are not entered (as ``Path.rglob``). Directory entries carry their type, so a
+    re-run of a large corpus lists it without a stat per file, and each folder is resolved
+    once, not once per file in it."""
+    found: list[tuple[tuple[str, ...], os.DirEntry]] = []
+    stack: list[tuple[tuple[str, ...], str]] = [((), os.fspath(top))]
+    while stack:
+        parts, folder = stack.pop()
+        try:
+            with os.scandir(folder) as it:
+                entries = list(it)
+        except PermissionError:
+            continue
+        for entry in entries:
+            rel = (*parts, entry.name)
+            if entry.name.lower().endswith(AMC_SUFFIXES + BVH_SUFFIXES):
+                found.append((rel, entry))
+            try:
+                is_dir = entry.is_dir(follow_symlinks=False)
+            except OSError:
+                is_dir = False
+            if is_dir:
+                stack.append((rel, entry.path))
+    found.sort(key=lambda item: item[0])  # the order of sorted Paths: part by part
+    folders: dict[str, Path] = {}
+    for _, entry in found:
+        try:
+            is_file = entry.is_file()
+        except OSError:  # a symlink loop
+            is_file = False
+        if not is_file:
+            if entry.is_symlink():
+                errors.append(_unreadable(Path(entry.path)))
+            continue
+        if entry.is_symlink():
+            out[_resolved(Path(entry.path))] = None
+            continue
+        folder = os.path.dirname(entry.path)
+        if folder not in folders:
+            folders[folder] = _resolved(Path(folder))
+        out[folders[folder] / entry.name] = None
 
 
 def _resolved(p: Path) -> Path:
@@ -133,16 +162,6 @@ def _unreadable(p: Path) -> ParseError:
     except RuntimeError:  # older Pythons report a loop so
         pass
     return ParseError(p, None, "cannot read file: Too many levels of symbolic links")
-
-
-def _is_file(path: Path, resolved: dict[Path, Path]) -> bool:
-    """Whether ``path`` is a file, remembering it resolved: a subject's files share one."""
-    if path in resolved:
-        return True
-    if path.is_file():
-        resolved[path] = path.resolve()
-        return True
-    return False
 
 
 def skeleton_candidates(amc: Path, clip_id: str) -> tuple[str | None, list[Path]]:
@@ -167,7 +186,8 @@ def corpus_of(amc: Path) -> str:
 
 def read_fps_tables(files: list[Path]) -> dict[str, float | ParseError]:
     """clip_id → fps from every CSV with those two columns beside or above the AMC folders."""
-    folders = {f.parent for f in files} | {f.parent.parent for f in files}
+    parents = {Path(d) for d in {os.path.dirname(f) for f in files}}
+    folders = parents | {d.parent for d in parents}
     table: dict[str, float | ParseError] = {}
     for folder in sorted(folders):
         for csv_path in sorted(folder.glob("*.csv")):
@@ -219,7 +239,12 @@ def plan(
     """
     files, errors = scan_amc_files(paths)
     rates = {} if fps is not None else read_fps_tables(files)
-    sources, seen, resolved = [], {}, {}
+    sources, seen = [], {}
+    given_asf = Path(asf).resolve() if asf is not None else None
+    # Per folder (files come folder by folder): its corpus name, and per subject the ASF
+    # found for it; a re-run of a large corpus plans thousands of files.
+    corpus_in: dict[str, str] = {}
+    skeleton_in: dict[tuple[str, str | None], tuple[str | None, Path | None, list[Path]]] = {}
     for f in files:
         clip_id = clip_id_of(f)
         if clip_id in seen:
@@ -232,6 +257,10 @@ def plan(
                 )
             )
             continue
+        folder = os.path.dirname(f)
+        if corpus is None and folder not in corpus_in:
+            corpus_in[folder] = corpus_of(f)
+        clip_corpus = corpus or corpus_in[folder]
         if format_of(f) == "bvh":
             # A BVH is its own skeleton; its subject and frame rate come from the file.
             rate = fps if fps is not None else rates.get(clip_id)
@@ -239,12 +268,14 @@ def plan(
                 errors.append(ParseError(f, None, f"its frame rate is invalid: {rate}"))
                 continue
             seen[clip_id] = f
-            sources.append(ClipSource(f, clip_id, None, f, rate, corpus or corpus_of(f), "bvh"))
+            sources.append(ClipSource(f, clip_id, None, f, rate, clip_corpus, "bvh"))
             continue
-        subject, candidates = skeleton_candidates(f, clip_id)
-        skeleton = next((c for c in candidates if _is_file(c, resolved)), None)
-        if skeleton is None and asf is not None:
-            skeleton, subject = Path(asf), subject or Path(asf).stem
+        key = (folder, _subject_key(clip_id))
+        if key not in skeleton_in:
+            skeleton_in[key] = _find_skeleton(f, clip_id)
+        subject, skeleton, candidates = skeleton_in[key]
+        if skeleton is None and given_asf is not None:
+            skeleton, subject = given_asf, subject or Path(asf).stem
         if skeleton is None:
             tried = ", ".join(str(c) for c in candidates) or "no naming rule applies"
             errors.append(
@@ -261,9 +292,22 @@ def plan(
                 amc=f,
                 clip_id=clip_id,
                 subject=subject,
-                asf=resolved.get(skeleton) or skeleton.resolve(),
+                asf=skeleton,
                 fps=float(rate),
-                corpus=corpus or corpus_of(f),
+                corpus=clip_corpus,
             )
         )
     return sources, errors
+
+
+def _subject_key(clip_id: str) -> str | None:
+    """What the naming rules take from a clip id to find its skeleton."""
+    m = _CMU.match(clip_id) or _HDM.match(clip_id)
+    return m.group("subject") if m else None
+
+
+def _find_skeleton(amc: Path, clip_id: str) -> tuple[str | None, Path | None, list[Path]]:
+    """(subject, the first candidate ASF that is a file, resolved, or None, candidates)."""
+    subject, candidates = skeleton_candidates(amc, clip_id)
+    found = next((c for c in candidates if c.is_file()), None)
+    return subject, found.resolve() if found is not None else None, candidates

@@ -251,17 +251,30 @@ def commit_batch(
             q.record_failure(source_path=path, line=line, message=message)
 
 
-def sweep_orphans(corpus: Corpus) -> int:
-    """Delete Parquet files that no clip row points to (and temporary files); return count."""
-    root = corpus.frames_dir
+def sweep_orphans(corpus: Corpus) -> set[str]:
+    """Delete Parquet files that no clip row points to (and temporary files), and folders
+    left empty; return the frames files that remain, relative to the frames folder (a
+    re-run checks its clips' files against them instead of a stat per clip)."""
+    root = os.fspath(corpus.frames_dir)
     wanted = set(corpus.q.corpus.frame_files())
-    removed = 0
-    for f in root.glob("subject=*/*"):
-        rel = f.relative_to(root).as_posix()
-        if rel not in wanted and (f.suffix == ".parquet" or _TMP in f.name):
-            f.unlink(missing_ok=True)
-            removed += 1
-    for d in root.glob("subject=*"):
-        if d.is_dir() and not any(d.iterdir()):
-            d.rmdir()
-    return removed
+    present: set[str] = set()
+    try:
+        folders = [e for e in os.scandir(root) if e.name.startswith("subject=") and e.is_dir()]
+    except FileNotFoundError:
+        return present
+    for folder in folders:
+        names = os.listdir(folder.path)
+        left = len(names)
+        for name in names:
+            rel = f"{folder.name}/{name}"
+            if rel in wanted:
+                present.add(rel)
+            elif os.path.splitext(name)[1] == ".parquet" or _TMP in name:
+                try:
+                    os.unlink(os.path.join(folder.path, name))
+                except FileNotFoundError:
+                    pass
+                left -= 1
+        if not left:
+            os.rmdir(folder.path)
+    return present

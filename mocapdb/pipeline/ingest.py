@@ -116,15 +116,17 @@ def ingest(
     parsed on ``executor`` (default: in this process); the rows are the same on any.
     """
     report = IngestReport()
-    sweep_orphans(db)
+    present = sweep_orphans(db)
     sources, errors = plan(paths, asf=Path(asf) if asf else None, fps=fps, corpus=corpus)
     if errors:
         commit_batch(db, [], [], failures=[(e.path, e.line, e.reason) for e in errors])
         report.failed += [(e.path, e.line, e.reason) for e in errors]
-    _Run(db, report, replace, verify, limits, progress).run(sources, executor or Executor())
+    run = _Run(db, report, replace, verify, limits, progress, present)
+    run.run(sources, executor or Executor())
     if report.ingested or report.replaced:
         db.refresh_frames_view()
-    sweep_orphans(db)
+    if run.parsed_any:  # a task may have left a file (a clip refused after its write)
+        sweep_orphans(db)
     return report
 
 
@@ -143,17 +145,20 @@ class _Job:
 class _Run:
     """One ingest's state: what the database holds, updated as batches commit."""
 
-    def __init__(self, db: Corpus, report, replace, verify, limits, progress):
+    def __init__(self, db: Corpus, report, replace, verify, limits, progress, present):
         self.db, self.report, self.progress = db, report, progress
         self.replace, self.verify, self.limits = replace, verify, limits
         self.root = db.frames_dir
+        self.present = present  # the frames files on disk (relative) when the run began
+        self.parsed_any = False
         self.known = {r[0]: _Known(*r[1:]) for r in db.q.ingest.clip_state()}
         self.subjects = {s: Subject(h, tuple(o), f) for s, h, o, f in db.q.ingest.stored_subjects()}
         self.rows_asked: set[str] = set()  # new subjects whose first file returns its rows
 
     def run(self, sources: list[ClipSource], executor: Executor) -> None:
         jobs = [self._job(src) for src in sources]
-        if any(j.task is not None for j in jobs):
+        self.parsed_any = any(j.task is not None for j in jobs)
+        if self.parsed_any:
             self.db.release()  # workers parse files: readers may open the database meanwhile
         batches = list(_batches(jobs, BATCH))
         tasks_of = [[j.task for j in batch if j.task is not None] for batch in batches]
@@ -186,7 +191,7 @@ class _Run:
             and old is not None
             and old.source_path == str(src.amc)
             and old.same_file(stat)
-            and (self.root / old.frames_file).is_file()
+            and old.frames_file in self.present
         ):
             return _Job(src, stat, old)
         other_file = old is not None and old.source_path != str(src.amc)
