@@ -86,6 +86,12 @@ def remove(folder: Path, file_name: str) -> None:
     _inside(folder, file_name).unlink(missing_ok=True)
 
 
+def import_loader() -> None:
+    """Import what :func:`load` needs: skops, which imports scikit-learn and lists all its
+    estimators on import (~1.7 s of CPU), so a worker can do it before its first model."""
+    import skops.io  # noqa: F401
+
+
 def load(folder: Path, file_name: str, sha256: str, *, model: str | None = None):
     """The estimator in ``folder/file_name``, if its sha256 matches and it holds only
     :data:`TRUSTED` types; :class:`ModelError` otherwise, with nothing of the file run."""

@@ -110,3 +110,47 @@ def test_stream_yields_batches_in_order_and_runs_the_next_meanwhile(tmp_path, ki
         else:
             assert not any(f.exists() for f in next_batch)
         assert list(stream) == [[4, 5, 6, 7], [8, 9, 10, 11]]
+
+
+def mark_warm(folder):
+    """A warm-up that says which process ran it, and takes long enough that an idle
+    worker picks up the next one."""
+    import os
+
+    (folder / f"{os.getpid()}.warm").touch()
+    time.sleep(0.5)
+
+
+def worker_pids(ex: Executor) -> set[int]:
+    import os
+
+    if ex._pool is not None:
+        return set(ex._pool._processes)
+    return set(ex._client.run(os.getpid).values())
+
+
+@pytest.mark.parametrize("kind", ["serial", "processes", "dask"])
+def test_warm_runs_once_in_each_worker_without_waiting(tmp_path, kind):
+    import functools
+
+    with Executor(ExecutorSpec(kind, workers=2)) as ex:
+        ex.gather(abs, range(8))  # a pool is started by work
+        t = time.monotonic()
+        ex.warm(functools.partial(mark_warm, tmp_path))
+        assert time.monotonic() - t < 0.5  # it returned before any warm-up ended
+        if kind == "serial":
+            assert not list(tmp_path.glob("*.warm"))
+            return
+        deadline = time.monotonic() + 60
+        while len(list(tmp_path.glob("*.warm"))) < 2 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        warmed = {int(f.stem) for f in tmp_path.glob("*.warm")}
+        assert len(warmed) == 2 and warmed == worker_pids(ex)
+
+
+def test_warm_starts_no_pool(tmp_path):
+    import functools
+
+    with Executor(ExecutorSpec("processes", workers=2)) as ex:
+        ex.warm(functools.partial(mark_warm, tmp_path))
+        assert ex._pool is None

@@ -67,6 +67,7 @@ class Executor:
         self._pool = None
         self._client = None
         self._cluster = None
+        self._warming: list = []  # futures of warm() kept until exit (Dask drops the rest)
 
     def __enter__(self) -> Executor:
         if self.spec.kind == "dask":
@@ -89,12 +90,27 @@ class Executor:
             )
         return self._pool
 
+    def warm(self, fn: Callable[[], object]) -> None:
+        """Start ``fn`` (no arguments: loading code, say) once in each worker, and return at
+        once: the workers load while the driver works alone (training a model) instead of
+        at the start of the stage that needs it. On a local pool each idle worker takes
+        one call (a best effort: a worker may take two and another none); nothing is
+        started for it (a pool not yet started, or serial, does nothing)."""
+        if self._pool is not None:
+            self._warming += [self._pool.submit(fn) for _ in range(self.spec.n_workers)]
+        elif self._client is not None:
+            for address in self._client.scheduler_info()["workers"]:
+                self._warming.append(
+                    self._client.submit(fn, workers=[address], pure=False, key=f"warm-{address}")
+                )
+
     def gather(self, fn: Callable, tasks: Iterable) -> list:
         """Every result of ``fn`` over ``tasks``, in task order, once all are done."""
         tasks = list(tasks)
         return self._gather(fn, tasks) if tasks else []
 
     def __exit__(self, *exc) -> None:
+        self._warming.clear()
         if self._pool is not None:
             self._pool.shutdown(cancel_futures=True)
         if self._client is not None:

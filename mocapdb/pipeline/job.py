@@ -23,6 +23,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from mocapdb.artifacts import import_loader
 from mocapdb.corpus import Corpus
 from mocapdb.errors import ModelError
 from mocapdb.pipeline.codebooks import FitParams, fit_codebooks
@@ -110,6 +111,9 @@ def run_job(
     # to do keeps it (a reopen costs ~50 ms). The writer lock is held throughout.
     with Executor(executor) as workers:
         _ingest(corpus, sources, rep, progress, verify, workers)
+        # Each worker loads the model code (scikit-learn and skops, ~1.7 s of imports) now,
+        # while this process trains, rather than all at once when segmentation starts.
+        workers.warm(import_loader)
         skip = _invalid_clips(corpus, rep, progress)
         _train_if_missing(corpus, spec, rep, progress)
         _fit_string_codebook_if_missing(corpus, spec, rep, progress)
