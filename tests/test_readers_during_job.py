@@ -159,3 +159,53 @@ def test_a_waiting_reader_gets_in_between_commits_made_back_to_back(tmp_path):
     finally:
         writer.kill()
         writer.wait()
+
+
+def test_training_reads_its_clips_and_writes_its_file_with_the_database_closed(
+    real_db, data_dir, tmp_path, monkeypatch
+):
+    """Training's long parts (reading the training clips' frames and features, writing the
+    model file) run with the file closed, so another process may open it: while they ran,
+    a read-only open of the same file (refused while this process has it open for
+    writing) succeeds."""
+    import duckdb
+    from conftest import copy_db
+
+    from mocapdb import artifacts
+    from mocapdb.pipeline import dataset, frames
+    from mocapdb.pipeline.codebooks import FitParams, fit_codebooks
+    from mocapdb.pipeline.label_sets import import_labels
+    from mocapdb.pipeline.train import train_model
+
+    db = copy_db(real_db, tmp_path)
+    opened: list[tuple[str, bool]] = []
+
+    def could_open(what):
+        try:
+            duckdb.connect(str(db), read_only=True).close()
+            opened.append((what, True))
+        except duckdb.Error:
+            opened.append((what, False))
+
+    def probed(what, fn):
+        def call(*args, **kwargs):
+            could_open(what)
+            return fn(*args, **kwargs)
+
+        return call
+
+    monkeypatch.setattr(dataset, "read_frames", probed("dataset", dataset.read_frames))
+    monkeypatch.setattr(frames, "read_frames", probed("codebook", frames.read_frames))
+    monkeypatch.setattr(artifacts, "save", probed("model file", artifacts.save))
+    con = mocapdb.connect(db)
+    try:
+        import_labels(con, data_dir / "cmu" / "labels.csv", label_column="category", source="cmu")
+        train_model(con, "m", labels_source="cmu")
+        cmu = [
+            r[0] for r in con.execute("SELECT clip_id FROM clips WHERE corpus = 'cmu'").fetchall()
+        ]
+        fit_codebooks(con, "cb", FitParams(parts=("full",), depth=4, n_iter=2), clip_ids=cmu)
+    finally:
+        con.close()
+    assert {what for what, _ in opened} == {"dataset", "codebook", "model file"}
+    assert all(ok for _, ok in opened), opened

@@ -9,7 +9,7 @@ import numpy as np
 from mocapdb.corpus import Corpus
 from mocapdb.errors import MocapdbError
 from mocapdb.kernels.features import Representation, features
-from mocapdb.pipeline.frames import Layouts, clip_subjects, load_frames
+from mocapdb.pipeline.frames import Layouts, clip_subjects, frame_files, read_frames
 
 
 @dataclass
@@ -68,24 +68,28 @@ def load_dataset(
     keep_frames: bool = False,
 ) -> Dataset:
     """Features of the labelled clips (or of ``clip_ids``, unlabelled: label '') for each
-    representation name in ``representations``."""
+    representation name in ``representations``. What it needs of the database is read
+    first; then the database is released (readers get in): the rest reads Parquet files."""
     if clip_ids is None:
         rows = labelled_clips(corpus, source)
     else:
         rows = [(c, "") for c in clip_ids]
     ids = [r[0] for r in rows]
     subjects = clip_subjects(corpus, ids)
+    files = frame_files(corpus, ids)
     layouts = Layouts(corpus)
+    layout_of_clip = {c: layouts[subjects[c]] for c in ids}
+    corpus.release()
     reps = [Representation.parse(r) for r in representations]
     feats = {str(r): [] for r in reps}
     parts = {}
     raw = [] if keep_frames else None
     for i in range(0, len(ids), 64):
         chunk = ids[i : i + 64]
-        frames = load_frames(corpus, chunk)
+        frames = read_frames({c: files[c] for c in chunk})
         for clip_id in chunk:
             for r in reps:
-                X, p = features(frames[clip_id], layouts[subjects[clip_id]], r)
+                X, p = features(frames[clip_id], layout_of_clip[clip_id], r)
                 feats[str(r)].append(X)
                 parts.setdefault(str(r), p)
             if raw is not None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
+from pathlib import Path
 
 import duckdb
 import numpy as np
@@ -140,26 +141,44 @@ def load_frames(corpus: Corpus, clip_ids) -> dict[str, np.ndarray]:
     order, one clip per file), not through the ``frames`` view: the view globs every file of
     the corpus, which for a few clips of a large corpus costs more than reading them (and
     would hold the database for it)."""
+    return read_frames(frame_files(corpus, clip_ids))
+
+
+def frame_files(corpus: Corpus, clip_ids) -> dict[str, Path]:
+    """clip_id -> its Parquet file, for :func:`read_frames`; clips with no file stored are
+    an error."""
     clip_ids = list(clip_ids)
     if not clip_ids:
         return {}
     files = {r[0]: r[1] for r in corpus.q.corpus.clip_files(clip_ids=clip_ids)}
+    missing = [c for c in clip_ids if c not in files]
+    if missing:
+        raise _no_frames(missing)
+    return {c: corpus.frames_dir / files[c] for c in clip_ids}
+
+
+def read_frames(files: dict[str, Path]) -> dict[str, np.ndarray]:
+    """:func:`load_frames` of the files :func:`frame_files` named: it reads them only, not
+    the database (which a long read may then leave to other processes)."""
     out: dict[str, np.ndarray] = {}
     missing = []
-    for clip_id in clip_ids:
-        path = corpus.frames_dir / files[clip_id] if clip_id in files else None
-        if path is None or not path.is_file():
+    for clip_id, path in files.items():
+        if not path.is_file():
             missing.append(clip_id)
             continue
         pose = pq.read_table(path, columns=["pose"]).column("pose").combine_chunks()
         flat = pose.flatten().to_numpy(zero_copy_only=False)
         out[clip_id] = flat.reshape(len(pose), -1).astype(np.float64, copy=False)
     if missing:
-        raise MocapdbError(
-            f"no frames for clip(s) {', '.join(sorted(missing)[:5])} "
-            "(is the frames folder beside the database?)"
-        )
+        raise _no_frames(missing)
     return out
+
+
+def _no_frames(missing) -> MocapdbError:
+    return MocapdbError(
+        f"no frames for clip(s) {', '.join(sorted(missing)[:5])} "
+        "(is the frames folder beside the database?)"
+    )
 
 
 def layout_of(corpus: Corpus, subject: str) -> SkeletonLayout:
@@ -197,12 +216,17 @@ class Layouts(dict):
 
 def iter_clip_features(corpus: Corpus, clip_ids, rep, batch: int = 64):
     """Yield (clip_id, X (n_frames, n_features) float32, parts of columns) per clip, reading
-    ``batch`` clips' frames at a time (bounds memory, not speed)."""
+    ``batch`` clips' frames at a time (bounds memory, not speed). What it needs of the
+    database is read first; then the database is released: the rest reads Parquet files."""
     subjects = clip_subjects(corpus, clip_ids)
-    layouts = Layouts(corpus)
     ids = list(subjects)
+    files = frame_files(corpus, ids)
+    layouts = Layouts(corpus)
+    layout_of_clip = {c: layouts[subjects[c]] for c in ids}
+    corpus.release()
     for i in range(0, len(ids), batch):
-        frames = load_frames(corpus, ids[i : i + batch])
-        for clip_id in ids[i : i + batch]:
-            X, parts = features(frames[clip_id], layouts[subjects[clip_id]], rep)
+        chunk = ids[i : i + batch]
+        frames = read_frames({c: files[c] for c in chunk})
+        for clip_id in chunk:
+            X, parts = features(frames[clip_id], layout_of_clip[clip_id], rep)
             yield clip_id, X, parts

@@ -86,14 +86,15 @@ def train_model(
             f"{'' if labels_source is None else f' of source {labels_source!r}'} have "
             f"{len(classes)} ({', '.join(classes) or 'none'})"
         )
-    corpus.release()  # the fit reads only ``ds``: readers may open the file meanwhile
+    # load_dataset released the database: the fit reads only ``ds``.
     t0 = time.perf_counter()
     # Inner CV by actor when there are several, so choices generalise to new actors.
     groups = ds.subjects if len(set(ds.subjects)) >= 3 else None
     est.fit(ds, ds.labels, groups=groups)
     fit_seconds = time.perf_counter() - t0
-    codebook_ids = _store_encoders(corpus, model, kind, est, ds, random_state, fit_seconds)
+    # The file first: writing it takes a second or two, with the database left to readers.
     file_name, sha = artifacts.save(est, corpus.models_dir, model)
+    codebook_ids = _store_encoders(corpus, model, kind, est, ds, random_state, fit_seconds)
     params = {k: _jsonable(v) for k, v in est.get_params().items()}
     trust = kind.trust(est)
     model_row = pa.Table.from_pylist(
