@@ -154,3 +154,13 @@ def test_warm_starts_no_pool(tmp_path):
     with Executor(ExecutorSpec("processes", workers=2)) as ex:
         ex.warm(functools.partial(mark_warm, tmp_path))
         assert ex._pool is None
+
+
+def test_a_local_cluster_serves_http_on_this_machine_only_and_not_on_8787():
+    """Its scheduler's HTTP routes take a free loopback port: never the 8787 of a lab's
+    running cluster (a warning, then another port), never every interface."""
+    from urllib.parse import urlsplit
+
+    with Executor(ExecutorSpec("dask", workers=1)) as ex:
+        where = urlsplit(ex._cluster.dashboard_link)
+    assert where.hostname == "127.0.0.1" and where.port != 8787

@@ -239,7 +239,14 @@ def _dask_client(spec: ExecutorSpec):
             return Client(spec.scheduler, timeout=f"{spec.timeout_s:g}s"), None
         except OSError as e:
             raise MocapdbError(f"cannot reach the Dask scheduler {spec.scheduler}: {e}") from e
+    # No dashboard; the scheduler's HTTP routes (health, metrics) still listen: on a free
+    # port of this machine only (by default on :8787 of every interface, where a lab's
+    # running cluster already is: a warning, and a port open to the network).
     cluster = LocalCluster(
-        n_workers=spec.n_workers, threads_per_worker=1, processes=True, dashboard_address=None
+        n_workers=spec.n_workers,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address="127.0.0.1:0",
+        scheduler_kwargs={"dashboard": False},
     )
     return Client(cluster), cluster
