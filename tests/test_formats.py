@@ -298,3 +298,30 @@ def test_a_portable_model_labels_clips_of_any_rig(mixed_db, data_dir):
         ],
     )
     assert r.exit_code == 1 and "unknown token 'bogus'" in r.stderr
+
+
+def test_a_per_bone_model_refuses_to_segment_clips_of_another_rig(mixed_db, data_dir, tmp_path):
+    """Segmenting a BVH trial with a model trained on the AMC clips' per-bone features is a
+    clear error naming the clip (it was an IndexError deep in the scorer); a portable model
+    sees no clip of another rig."""
+    from conftest import copy_db
+
+    from mocapdb.errors import ModelError
+    from mocapdb.pipeline.label_sets import import_labels
+    from mocapdb.pipeline.segment import segment_clips
+    from mocapdb.pipeline.train import clips_of_other_rigs, train_model
+
+    con = mocapdb.connect(copy_db(mixed_db, tmp_path))
+    try:
+        import_labels(con, data_dir / "cmu" / "labels.csv", label_column="category", source="cmu")
+        train_model(con, "bones", labels_source="cmu")
+        with pytest.raises(
+            ModelError, match=r"'bones' was trained on other skeletons than .*06_12\.bvh"
+        ):
+            segment_clips(con, "bones", ["06_12.bvh"])
+        assert "06_12.bvh" in clips_of_other_rigs(con, "bones")
+        assert "06_12" not in clips_of_other_rigs(con, "bones")
+        train_model(con, "any", labels_source="cmu", representation="portable")
+        assert clips_of_other_rigs(con, "any") == []
+    finally:
+        con.close()

@@ -39,6 +39,7 @@ from mocapdb.pipeline.train import (
     DEFAULT_METHOD,
     base_representation,
     check_model_name,
+    clips_of_other_rigs,
     train_model,
 )
 
@@ -159,11 +160,7 @@ def _other_layouts(corpus: Corpus, model: str, rep: JobReport, progress) -> set[
     """Clips of skeletons whose pose layout the model and its string codebook were not
     trained on (a BVH rig beside AMC training clips): their per-bone features mean nothing
     to the model, so they are skipped (with one line) rather than mislabelled."""
-    if string_representation(corpus, model).startswith("portable"):
-        return set()  # the model and its strings read every rig
-    layout = dict(corpus.q.job.clip_layouts())
-    trained = {layout[c] for c in corpus.q.job.training_clips(model=model) if c in layout}
-    other = sorted(c for c, k in layout.items() if k not in trained)
+    other = clips_of_other_rigs(corpus, model)  # none for a portable model and its strings
     if other:
         shown = ", ".join(other[:3]) + (" ..." if len(other) > 3 else "")
         rep.say(

@@ -18,11 +18,17 @@ import pyarrow.parquet as pq
 
 from mocapdb import artifacts
 from mocapdb.corpus import Corpus
+from mocapdb.errors import ModelError
 from mocapdb.kernels.features import SkeletonLayout
 from mocapdb.models.segmentation import Segment, ranges_model, segment_frames
 from mocapdb.pipeline.executors import Executor
 from mocapdb.pipeline.frames import Layouts, clip_subjects
-from mocapdb.pipeline.train import base_representation, model_row, train_model
+from mocapdb.pipeline.train import (
+    base_representation,
+    clips_of_other_rigs,
+    model_row,
+    train_model,
+)
 
 __all__ = ["SegmentTask", "ranges_model", "segment_clips", "segment_task", "train_ranges"]
 
@@ -81,7 +87,16 @@ def segment_clips(
     """Segment clips with a stored model and its range classifier into the ``segments``
     table, ``batch`` clips per transaction (a killed run keeps what it committed); return
     the rows written. The clips run on ``executor`` (default: in this process)."""
+    clip_ids = list(clip_ids)
     row = model_row(corpus, model)
+    other = clips_of_other_rigs(corpus, model, clip_ids)
+    if other:
+        shown = ", ".join(other[:3]) + (f" and {len(other) - 3} more" if len(other) > 3 else "")
+        raise ModelError(
+            f"model {model!r} was trained on other skeletons than those of {shown}: its "
+            "per-bone features cannot read them (segment them with a model trained with "
+            "--representation portable)"
+        )
     ranges = model_row(corpus, ranges_model(model))
     subjects = clip_subjects(corpus, clip_ids)
     info = {r[0]: r for r in corpus.q.corpus.clip_files(clip_ids=list(clip_ids))}

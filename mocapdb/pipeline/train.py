@@ -158,6 +158,19 @@ def base_representation(row: dict) -> str | None:
     return "portable" if reps and all(r.startswith("portable") for r in reps) else None
 
 
+def clips_of_other_rigs(corpus: Corpus, model: str, clip_ids=None) -> list[str]:
+    """Clips (of ``clip_ids``, default every clip) whose pose layout none of the model's
+    training clips has (a BVH rig beside AMC training clips), sorted: features per bone
+    mean nothing to a model trained on other bones. None for a portable model, which
+    reads every rig."""
+    if base_representation(model_row(corpus, model)) == "portable":
+        return []
+    layout = dict(corpus.q.job.clip_layouts())
+    trained = {layout[c] for c in corpus.q.job.training_clips(model=model) if c in layout}
+    wanted = layout if clip_ids is None else set(clip_ids)
+    return sorted(c for c in wanted if c in layout and layout[c] not in trained)
+
+
 def model_row(corpus: Corpus, model: str) -> dict:
     """A model's ``models`` row as a dict (its estimator not loaded)."""
     row = corpus.q.models.model_row(model=model)
