@@ -41,7 +41,7 @@ SELECT name, ints, texts FROM subclip_index WHERE codebook_id = $codebook_id AND
 -- When a codebook level's sub-clip index was last built (no row: never).
 SELECT max(built_at) FROM subclip_index WHERE codebook_id = $codebook_id AND level = $level;
 
--- name: clip_vectors_of -> rows
+-- name: clip_vectors_of -> arrow
 -- Every clip's stored vector of a model, in clip order.
 SELECT clip_id, vector FROM clip_vectors WHERE model = $model ORDER BY clip_id;
 

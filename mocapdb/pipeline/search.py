@@ -150,11 +150,12 @@ def _string_columns(corpus: Corpus, codebook_id: str, level: int) -> pa.Table:
     return t
 
 
-def _flat_lists(column: pa.ChunkedArray) -> tuple[np.ndarray, np.ndarray]:
-    """An Arrow list column as (every value as int64, each row's length): no Python object
-    per value, where a stored corpus holds millions."""
+def _flat_lists(column: pa.ChunkedArray, dtype=np.int64) -> tuple[np.ndarray, np.ndarray]:
+    """An Arrow list column as (every value as ``dtype``, each row's length): no Python
+    object per value, where a stored corpus holds millions."""
     arr = column.combine_chunks()
-    return arr.flatten().to_numpy().astype(np.int64), np.diff(arr.offsets.to_numpy())
+    values = arr.flatten().to_numpy(zero_copy_only=False).astype(dtype, copy=False)
+    return values, np.diff(arr.offsets.to_numpy())
 
 
 def similar(
@@ -268,11 +269,15 @@ def similar_by_model(corpus: Corpus, model: str, query, *, k: int = 10, asf=None
             f"model {model!r} ({row['method']}) has no clip vectors to rank by; "
             "use an improved model, or rank by motion strings (without --model)"
         )
-    rows = corpus.q.retrieval.clip_vectors_of(model=model)
-    if not rows:
+    table = corpus.q.retrieval.clip_vectors_of(model=model)
+    if not table.num_rows:
         raise MocapdbError(f"no clip vectors of model {model!r}: run `mocapdb label` first")
-    ids = [r[0] for r in rows]
-    vectors = np.array([r[1] for r in rows], dtype=np.float32)
+    ids = table.column("clip_id").to_pylist()
+    # As one array, not a Python float per value (at x16: 6,664 vectors of 3,360, 3.3 s).
+    values, sizes = _flat_lists(table.column("vector"), np.float32)
+    if len(set(sizes.tolist())) != 1:
+        raise MocapdbError(f"the clip vectors of model {model!r} differ in length: re-label")
+    vectors = values.reshape(len(ids), -1)
     if query in ids:
         q, skip = vectors[ids.index(query)], query
     elif is_file_query(query):
