@@ -115,7 +115,8 @@ def _scan_folder(top: Path, out: dict[Path, None], errors: list[ParseError]) -> 
         try:
             with os.scandir(folder) as it:
                 entries = list(it)
-        except PermissionError:
+        except OSError as e:  # a folder we may not list may hold clips: say so
+            errors.append(ParseError(Path(folder), None, f"cannot list folder: {e.strerror or e}"))
             continue
         for entry in entries:
             rel = (*parts, entry.name)

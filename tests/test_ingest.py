@@ -324,3 +324,44 @@ def test_real_labels(real_db, data_dir, tmp_path):
         "SELECT count(*) FROM labels WHERE source = 'cmu' AND label = 'Walk'"
     ).fetchall()
     assert walks == [(10,)]
+
+
+def test_a_folder_scan_finds_motion_files_in_path_order_and_reports_what_it_cannot_read(
+    tmp_path, monkeypatch
+):
+    """Files under a folder come back resolved, each once, in the order of sorted paths
+    (part by part: 'a/b' before 'a-c'); symlinked folders are not entered; a link loop, a
+    dangling link and a folder that cannot be listed are errors naming their path."""
+    from mocapdb.ingest.scan import scan_amc_files
+
+    top = tmp_path / "top"
+    for rel in ["a/b/01_01.amc", "a-c/02_01.AMC", "a/x.bvh.gz", "a/notes.txt", "z.amc.gz"]:
+        write(top / rel, "x")
+    (top / "a" / "dir.amc").mkdir()  # a folder named like a motion file is no file
+    (top / "linked").symlink_to(top / "a", target_is_directory=True)
+    (top / "loop.amc").symlink_to(top / "loop.amc")
+    (top / "gone.amc").symlink_to(tmp_path / "nowhere.amc")
+    (top / "alias.amc").symlink_to(top / "z.amc.gz")
+    (top / "locked").mkdir()
+    write(top / "locked" / "03_01.amc", "x")
+    real_scandir = os.scandir
+
+    def scandir(path):
+        if os.fspath(path).endswith("locked"):
+            raise PermissionError(13, "Permission denied")
+        return real_scandir(path)
+
+    monkeypatch.setattr(os, "scandir", scandir)
+    files, errors = scan_amc_files([top])
+    root = top.resolve()
+    assert files == [
+        root / "a" / "b" / "01_01.amc",
+        root / "a" / "x.bvh.gz",
+        root / "a-c" / "02_01.AMC",
+        root / "z.amc.gz",  # alias.amc resolves to it: once
+    ]
+    assert sorted(str(e) for e in errors) == [
+        f"{top / 'gone.amc'}: cannot read file: No such file or directory",
+        f"{top / 'locked'}: cannot list folder: Permission denied",
+        f"{top / 'loop.amc'}: cannot read file: Too many levels of symbolic links",
+    ]
