@@ -451,12 +451,19 @@ def _frames(frames, layout: SkeletonLayout) -> np.ndarray:
     return F
 
 
-def _matrix(F: np.ndarray, bone: _Bone) -> np.ndarray:
+def _matrix(F: np.ndarray, bone: _Bone, memo: dict | None = None) -> np.ndarray:
+    """A bone's local rotations (n, 3, 3); kept in ``memo`` (by bone) when given, for the
+    other representations of the same frames (never modified in place)."""
+    if memo is not None and bone.name in memo:
+        return memo[bone.name]
     M = euler_to_matrix(F[:, bone.rot_cols], bone.rot_axes)
-    if bone.C is None:
-        return M
-    # C M C^T is linear in M: row-major, vec(C M C^T) = (C kron C) vec(M), one (n, 9) product.
-    return (M.reshape(len(M), 9) @ bone.CC.T).reshape(-1, 3, 3)
+    if bone.C is not None:
+        # C M C^T is linear in M: row-major, vec(C M C^T) = (C kron C) vec(M), one (n, 9)
+        # product.
+        M = (M.reshape(len(M), 9) @ bone.CC.T).reshape(-1, 3, 3)
+    if memo is not None:
+        memo[bone.name] = M
+    return M
 
 
 def bone_matrices(frames, layout: SkeletonLayout) -> dict[str, np.ndarray]:
@@ -517,19 +524,19 @@ def feature_names(layout: SkeletonLayout, rep: Representation | str = "raw") -> 
     return np.array([n for _, names in _columns(layout, rep) for n in names], dtype=str)
 
 
-def _encode(F: np.ndarray, b: _Bone, rep: Representation) -> np.ndarray:
+def _encode(F: np.ndarray, b: _Bone, rep: Representation, memo: dict | None) -> np.ndarray:
     """One bone's pose features (n, w) float64, before velocity."""
     blocks = []
     if b.rot_cols:
         heading = b.C is None and rep.root == "heading"
         if rep.angles == "rotmat":
-            R = _matrix(F, b)
+            R = _matrix(F, b, memo)
             if heading:
                 R = remove_heading(R)[0]
             blocks.append(R.reshape(len(F), 9))
         else:
             if heading:
-                e = matrix_to_euler(remove_heading(_matrix(F, b))[0], b.rot_axes)
+                e = matrix_to_euler(remove_heading(_matrix(F, b, memo))[0], b.rot_axes)
             else:
                 e = F[:, b.rot_cols]
             if rep.angles in ("branch", "sincos") and len(b.rot_cols) == 3:
@@ -553,14 +560,14 @@ def _diff(X: np.ndarray, k: int) -> np.ndarray:
     return np.concatenate([D, np.repeat(D[-1:], k, axis=0)])
 
 
-def _root_velocity(F: np.ndarray, b: _Bone, rep: Representation) -> np.ndarray:
+def _root_velocity(F: np.ndarray, b: _Bone, rep: Representation, memo: dict | None):
     k, n = rep.velocity, len(F)
     if not b.rot_cols:
         return np.zeros((n, 0))
     if n <= k:
         w = np.zeros((n, 3))
     else:
-        R = _matrix(F, b)
+        R = _matrix(F, b, memo)
         w = rotation_vector(np.swapaxes(R[:-k], 1, 2) @ R[k:])
         w = np.concatenate([w, np.repeat(w[-1:], k, axis=0)])
     return w if rep.angles in ("sincos", "rotmat") else np.degrees(w)
@@ -587,18 +594,30 @@ def features(
         Body part of each column (torso, incl. the root rotation, rhand, lhand, rleg, lleg);
         ``X[:, parts == "rleg"]`` is the right-leg part vector, ``X`` the full body.
     """
-    rep = Representation.parse(rep)
-    F = _frames(frames, layout)
+    return _features(_frames(frames, layout), layout, Representation.parse(rep), dtype, None)
+
+
+def features_each(
+    frames, layout: SkeletonLayout, reps, *, dtype=np.float32
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """:func:`features` of one clip's frames for each representation of ``reps``, the
+    same arrays bit for bit; the frames are checked and each bone's rotation matrices
+    computed once for all of them (a model reads two or three representations)."""
+    F, memo = _frames(frames, layout), {}
+    return [_features(F, layout, Representation.parse(r), dtype, memo) for r in reps]
+
+
+def _features(F, layout: SkeletonLayout, rep: Representation, dtype, memo: dict | None):
     if rep.angles == "portable":
         return _portable(F, layout, rep, dtype)
     blocks, parts = [], []
     for b, names in _columns(layout, rep):
         if b.C is None and rep.velocity:
             x = np.concatenate(
-                [_root_velocity(F, b, rep), _diff(F[:, b.other_cols], rep.velocity)], 1
+                [_root_velocity(F, b, rep, memo), _diff(F[:, b.other_cols], rep.velocity)], 1
             )
         else:
-            x = _encode(F, b, rep)
+            x = _encode(F, b, rep, memo)
             if rep.velocity:
                 d = _diff(x, rep.velocity)
                 if rep.angles in ("wrapped", "branch"):

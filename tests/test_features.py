@@ -15,8 +15,8 @@ from hypothesis.extra import numpy as hnp
 from mocapdb.ingest.amc import read_amc
 from mocapdb.ingest.asf import read_asf
 from mocapdb.kernels import features as feat
+from mocapdb.kernels.features import ANGLES as ALL_ANGLES
 from mocapdb.kernels.features import (
-    ANGLES as ALL_ANGLES,
     ROOTS,
     Representation,
     SkeletonLayout,
@@ -533,3 +533,22 @@ def test_every_representation_names_and_parts_its_columns(hdm, rep):
     assert len(set(names)) == len(names)
     assert np.isfinite(X).all()
     assert set(parts) == {"torso", "rhand", "lhand", "rleg", "lleg"}
+
+
+def test_features_each_equals_features_of_each_representation(clip):
+    """Sharing the rotation matrices across representations changes no value."""
+    from mocapdb.kernels.features import features_each
+
+    _, m, layout = clip
+    reps = [
+        "rotmat+heading+center",
+        "rotmat+heading+vel4",
+        "raw",
+        "sincos+heading+vel2",
+        "rotmat+drop",
+        "branch+heading",
+    ]
+    for rep, (X, parts) in zip(reps, features_each(m.values, layout, reps), strict=True):
+        X1, parts1 = features(m.values, layout, rep)
+        np.testing.assert_array_equal(X, X1)
+        np.testing.assert_array_equal(parts, parts1)

@@ -8,7 +8,7 @@ import numpy as np
 
 from mocapdb.corpus import Corpus
 from mocapdb.errors import MocapdbError
-from mocapdb.kernels.features import Representation, features
+from mocapdb.kernels.features import Representation, features_each
 from mocapdb.pipeline.frames import Layouts, clip_subjects, frame_files, read_frames
 
 
@@ -88,8 +88,8 @@ def load_dataset(
         chunk = ids[i : i + 64]
         frames = read_frames({c: files[c] for c in chunk})
         for clip_id in chunk:
-            for r in reps:
-                X, p = features(frames[clip_id], layout_of_clip[clip_id], r)
+            each = features_each(frames[clip_id], layout_of_clip[clip_id], reps)
+            for r, (X, p) in zip(reps, each, strict=True):
                 feats[str(r)].append(X)
                 parts.setdefault(str(r), p)
             if raw is not None:
@@ -111,9 +111,10 @@ def frames_dataset(frames, layout, representations, clip_ids) -> Dataset:
         raise ValueError("'frames' must hold at least one frame array")
     ids = np.asarray(clip_ids)
     feats, parts = {}, {}
-    for r in representations:
-        computed = [features(f, layout, r) for f in frames]
-        feats[r] = [X for X, _ in computed]
-        parts[r] = computed[0][1]
+    representations = list(representations)
+    computed = [features_each(f, layout, representations) for f in frames]
+    for k, r in enumerate(representations):
+        feats[r] = [each[k][0] for each in computed]
+        parts[r] = computed[0][k][1]
     blank = np.array([""] * len(ids))
     return Dataset(ids, blank, blank, feats, parts)

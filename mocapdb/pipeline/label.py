@@ -20,7 +20,7 @@ import pyarrow.parquet as pq
 from mocapdb import artifacts
 from mocapdb.corpus import Corpus
 from mocapdb.errors import ModelError
-from mocapdb.kernels.features import Representation, SkeletonLayout, features
+from mocapdb.kernels.features import Representation, SkeletonLayout, features_each
 from mocapdb.models.registry import method as method_of
 from mocapdb.pipeline.dataset import Dataset
 from mocapdb.pipeline.executors import Executor
@@ -63,8 +63,7 @@ def label_task(task: LabelTask) -> tuple[pa.Table, pa.Table, list[str]]:
     for path, layout in zip(task.frames_paths, task.layouts, strict=True):
         pose = pq.read_table(path, columns=["pose"]).column("pose").combine_chunks()
         frames = pose.flatten().to_numpy(zero_copy_only=False).reshape(len(pose), -1)
-        for r in reps:
-            X, p = features(frames, layout, r)
+        for r, (X, p) in zip(reps, features_each(frames, layout, reps), strict=True):
             feats[str(r)].append(X)
             parts.setdefault(str(r), p)
     ids = np.array(task.clip_ids)
