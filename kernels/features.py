@@ -454,15 +454,16 @@ def _frames(frames, layout: SkeletonLayout) -> np.ndarray:
 def _matrix(F: np.ndarray, bone: _Bone, memo: dict | None = None) -> np.ndarray:
     """A bone's local rotations (n, 3, 3); kept in ``memo`` (by bone) when given, for the
     other representations of the same frames (never modified in place)."""
-    if memo is not None and bone.name in memo:
-        return memo[bone.name]
+    key = ("matrix", bone.name)
+    if memo is not None and key in memo:
+        return memo[key]
     M = euler_to_matrix(F[:, bone.rot_cols], bone.rot_axes)
     if bone.C is not None:
         # C M C^T is linear in M: row-major, vec(C M C^T) = (C kron C) vec(M), one (n, 9)
         # product.
         M = (M.reshape(len(M), 9) @ bone.CC.T).reshape(-1, 3, 3)
     if memo is not None:
-        memo[bone.name] = M
+        memo[key] = M
     return M
 
 
@@ -525,7 +526,19 @@ def feature_names(layout: SkeletonLayout, rep: Representation | str = "raw") -> 
 
 
 def _encode(F: np.ndarray, b: _Bone, rep: Representation, memo: dict | None) -> np.ndarray:
-    """One bone's pose features (n, w) float64, before velocity."""
+    """One bone's pose features (n, w) float64, before velocity; kept in ``memo`` when
+    given (a pose representation and its velocity twin share it: the velocity features
+    are its differences). Never modified in place."""
+    key = ("pose", b.name, rep.angles, rep.root)
+    if memo is not None and key in memo:
+        return memo[key]
+    x = _encode_bone(F, b, rep, memo)
+    if memo is not None:
+        memo[key] = x
+    return x
+
+
+def _encode_bone(F: np.ndarray, b: _Bone, rep: Representation, memo: dict | None) -> np.ndarray:
     blocks = []
     if b.rot_cols:
         heading = b.C is None and rep.root == "heading"
@@ -601,8 +614,10 @@ def features_each(
     frames, layout: SkeletonLayout, reps, *, dtype=np.float32
 ) -> list[tuple[np.ndarray, np.ndarray]]:
     """:func:`features` of one clip's frames for each representation of ``reps``, the
-    same arrays bit for bit; the frames are checked and each bone's rotation matrices
-    computed once for all of them (a model reads two or three representations)."""
+    same arrays bit for bit; the frames are checked once, each bone's rotation matrices
+    computed once, and each bone's pose block once per (angles, root) encoding, so a pose
+    representation and its velocity twin (``rotmat+heading+center``,
+    ``rotmat+heading+vel4``: what a model reads) cost little more than one."""
     F, memo = _frames(frames, layout), {}
     return [_features(F, layout, Representation.parse(r), dtype, memo) for r in reps]
 

@@ -38,8 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mocapdb.kernels.feature_pairs import pose_and_velocity, velocity_twin
-from mocapdb.kernels.features import features
+from mocapdb.kernels.features import features_each
 from mocapdb.models.decision import UNKNOWN
 from mocapdb.models.range_scores import RangeScorer, uncentred_name
 from mocapdb.models.registry import METHODS
@@ -168,17 +167,10 @@ def segment_frames(est, method: str, ranger, frames, layout, fps: float) -> list
 
 
 def _features(frames, layout, names) -> dict[str, np.ndarray]:
-    """The clip's features per representation name; a pose representation and its velocity
-    twin (``rotmat+heading``, ``rotmat+heading+vel4``) share one pass over the frames."""
-    out, todo = {}, sorted(names)
-    for pose in todo:
-        twin = next((v for v in todo if v not in out and velocity_twin(pose, v)), None)
-        if twin is not None and pose not in out:
-            (out[pose], _), (out[twin], _) = pose_and_velocity(frames, layout, pose, twin)
-    for r in todo:
-        if r not in out:
-            out[r] = features(frames, layout, r)[0]
-    return out
+    """The clip's features per representation name (computed together: they share the
+    bones' rotations and pose blocks)."""
+    names = sorted(names)
+    return {r: X for r, (X, _) in zip(names, features_each(frames, layout, names), strict=True)}
 
 
 def _decide(est, segments, scores=None) -> list[Segment]:

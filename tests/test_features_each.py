@@ -1,5 +1,6 @@
-"""A pose representation and its velocity twin in one pass (kernels/feature_pairs) against
-two features() calls, on one real clip of each corpus and every angle encoding."""
+"""Representations computed together (features_each: a pose representation and its
+velocity twin share their bones' matrices and pose blocks) against one features() call
+each, on one real clip of each corpus and every angle encoding."""
 
 from __future__ import annotations
 
@@ -10,8 +11,7 @@ import pytest
 
 from mocapdb.ingest.amc import read_amc
 from mocapdb.ingest.asf import read_asf
-from mocapdb.kernels.feature_pairs import pose_and_velocity, velocity_twin
-from mocapdb.kernels.features import ANGLES, ROOTS, SkeletonLayout, features
+from mocapdb.kernels.features import ANGLES, ROOTS, SkeletonLayout, features, features_each
 
 CLIPS = {"hdm05": ("HDM_mm.asf", "HDM_mm_squat1Reps_037_120.amc"), "cmu": ("02.asf", "02_01.amc")}
 
@@ -35,18 +35,18 @@ PAIRS = [
 @pytest.mark.parametrize(("pose", "velocity"), PAIRS)
 def test_pair_equals_two_features_calls(clip, pose, velocity):
     frames, layout = clip
-    assert velocity_twin(pose, velocity)
-    got = pose_and_velocity(frames, layout, pose, velocity)
+    got = features_each(frames, layout, [pose, velocity])
     for rep, (X, parts) in zip((pose, velocity), got, strict=True):
         want, want_parts = features(frames, layout, rep)
         np.testing.assert_array_equal(X, want)
         np.testing.assert_array_equal(parts, want_parts)
 
 
-def test_other_pairs_are_computed_one_by_one(clip):
+def test_unrelated_and_repeated_representations_too(clip):
     frames, layout = clip
-    assert not velocity_twin("rotmat+heading", "raw+vel4")
-    assert not velocity_twin("rotmat+heading+vel1", "rotmat+heading+vel4")
-    (X, _), (V, _) = pose_and_velocity(frames, layout, "rotmat+heading", "raw+vel4")
-    np.testing.assert_array_equal(X, features(frames, layout, "rotmat+heading")[0])
-    np.testing.assert_array_equal(V, features(frames, layout, "raw+vel4")[0])
+    reps = ["rotmat+heading", "raw+vel4", "rotmat+heading+vel1", "rotmat+heading+vel4",
+            "sincos+drop", "rotmat+heading"]  # fmt: skip
+    for rep, (X, parts) in zip(reps, features_each(frames, layout, reps), strict=True):
+        want, want_parts = features(frames, layout, rep)
+        np.testing.assert_array_equal(X, want)
+        np.testing.assert_array_equal(parts, want_parts)
