@@ -14,7 +14,11 @@ Methods, in one run on the same folds:
 
 - ``default``: the improved model as ``mocapdb train`` fits it (:mod:`mocapdb.models.open_set`:
   novelty from the nearest training clip's Hellinger distance, the SVM margin and the kernel
-  density; threshold from a leave-one-class-out simulation on the training clips);
+  density, of the per-bone view and of the portable one summed; threshold from a
+  leave-one-class-out simulation on the training clips);
+- ``default-one-view``: the same fitted model judged by its per-bone view alone (its rule
+  before the second view joined it; labels, trims and fit are the default's, so the row
+  costs one more encoding of the test clips and no fit);
 - ``default-rotmat``: the same model on per-bone ``rotmat+heading`` with codebooks on every
   4th frame (today's default: the row measures a different default, e.g. the portable one of
   commit e2ea67a, beside it; ``--no-rotmat`` skips it);
@@ -64,7 +68,13 @@ from mocapdb.pipeline.label_sets import import_labels  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 REJECT_RATE = 0.05  # the default model's reject_rate, used for the peers' thresholds too
-METHOD_ORDER = ("default", "default-rotmat", "minirocket-msp", "minirocket-nn")
+METHOD_ORDER = (
+    "default",
+    "default-one-view",
+    "default-rotmat",
+    "minirocket-msp",
+    "minirocket-nn",
+)
 # The per-bone representation (today's default), measured beside the registry's default.
 ROTMAT = "rotmat+heading"
 ROTMAT_SUBSAMPLE = 4  # and its codebooks on every 4th training frame
@@ -166,7 +176,31 @@ def rotmat_row(train, test, seed, fold):
         a.novelty,
         est.threshold_,
         seconds,
-        est.novelty_.known_quantiles_,
+        est.open_rule.known_quantiles_,
+    )
+
+
+def one_view_row(est, test, best, seed, fold):
+    """``default-one-view``: the decisions of ``est``'s per-bone rule on the whole clips
+    (their novelty shifted onto ``est.threshold_``, which changes no decision), the clips
+    named as the default names them (``best``)."""
+    t = time.perf_counter()
+    novelty = est.assess(test).novelty
+    shift = est.threshold_ - est.novelty_.threshold_
+    decision = np.where(novelty > est.threshold_, UNKNOWN, best).astype(object)
+    sweep = {r: q + shift for r, q in est.novelty_.known_quantiles_.items()}
+    seconds = time.perf_counter() - t
+    return fold_row(
+        "default-one-view",
+        seed,
+        fold,
+        test.labels,
+        decision,
+        best,
+        novelty,
+        est.threshold_,
+        seconds,
+        sweep,
     )
 
 
@@ -297,9 +331,10 @@ def main():
                     a.novelty,
                     fitted.estimator.threshold_,
                     fitted.fit_s + fitted.predict_s,
-                    fitted.estimator.novelty_.known_quantiles_,
+                    fitted.estimator.open_rule.known_quantiles_,
                 )
             )
+            rows.append(one_view_row(fitted.estimator, test, a.best, seed, fold))
             if not args.no_rotmat:
                 rows.append(rotmat_row(train, test, seed, fold))
             series = ds.features[peers.REPRESENTATION]

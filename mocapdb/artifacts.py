@@ -40,6 +40,7 @@ TRUSTED = (
     "mocapdb.models.method_a.MotionStringClassifier",
     "mocapdb.models.method_b.PoseHistogramSVM",
     "mocapdb.models.open_set.NoveltyRule",
+    "mocapdb.models.open_set.ViewSumRule",
     "mocapdb.models.paper.PaperSuite",
     "mocapdb.models.ranges.RangeClassifier",
     "sklearn.svm._classes.SVC",

@@ -27,13 +27,18 @@ Labels a user can trust (:meth:`ImprovedClassifier.predict_open`): the same inne
 give out-of-fold margins, from which a calibration map turns a margin into the probability
 that the label is right (:mod:`mocapdb.models.calibration`), and a leave-one-class-out
 simulation from which a novelty score and its threshold say "unknown" for a clip unlike
-every class (:mod:`mocapdb.models.open_set`). A clip is judged on its most class-like
-trimmed range, so that its label follows the motion filling most of it
-(:mod:`mocapdb.models.dominant`).
+every class (:mod:`mocapdb.models.open_set`). A whole clip's novelty also looks at it
+through a second view (``novelty_view``: codebooks, histograms and an SVM on the portable
+representation, fitted on the same clips and simulated on the same folds): the portable
+view tells squats from deposits and grabs from throws where the per-bone one does not, and
+the sum of both views' terms rejects more unseen classes than either alone (HDM05 open set,
+``bench/openset.py``). A clip is judged on its most class-like trimmed range, so that its
+label follows the motion filling most of it (:mod:`mocapdb.models.dominant`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -54,6 +59,7 @@ from mocapdb.models.open_set import (
     DEFAULT_WEIGHTS,
     UNKNOWN,
     NoveltyRule,
+    ViewSumRule,
     class_density,
     nearest_distance,
     simulate_open_set,
@@ -131,6 +137,15 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
     novelty_weights : tuple of 3 float, default (1, 1, 1)
         Weights of the distance, margin and density in the novelty
         (:class:`mocapdb.models.open_set.NoveltyRule`).
+    novelty_view : str or None, default "portable"
+        Representation of a second view whose distance, margin and density join a whole
+        clip's novelty (``X.features`` must then hold ``"<view>+center"`` and
+        ``"<view>+vel4"``; where it does not, in ``fit`` or in ``predict_open``, the clip is
+        judged by the per-bone view alone). It never names a clip: labels, confidence and
+        trims stay this model's own. None: one view.
+    novelty_view_subsample : int, default 8
+        ``subsample`` of the second view's codebooks (every 8th frame: its codebooks are a
+        third of the fit time they would be on every 4th).
     trim : sequence of float, default (0.0, 0.2)
         Shares cut off each end of a clip to form the candidate ranges of
         :meth:`predict_open` (``(0.0,)``: the whole clip only).
@@ -161,7 +176,13 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
         None when the inner cross-validation could not run (then confidence is the plain
         logistic squash of the margin).
     novelty_ : NoveltyRule or None
-        None when there was nothing to simulate (then no clip is ``unknown``).
+        The per-bone view's rule: it ranks a clip's trims, and decides on frame ranges
+        (segments), whose novelty :meth:`assess` shifts onto :attr:`threshold_`. None when
+        there was nothing to simulate (then no clip is ``unknown``).
+    view_ : ImprovedClassifier or None
+        The second view (``novelty_view``), or None.
+    open_rule_ : ViewSumRule or None
+        Both views' terms summed: the rule that decides whole clips (None without a view).
     fit_log_ : FitLog
         The codebooks, the model selection and the final SVM, with the clip ids each saw.
 
@@ -189,6 +210,8 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
         novelty_weights=DEFAULT_WEIGHTS,
         trim=TRIM,
         trim_gain=4.0,
+        novelty_view="portable",
+        novelty_view_subsample=8,
         random_state=None,
     ):
         self.pose_representation = pose_representation
@@ -207,6 +230,8 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
         self.novelty_weights = novelty_weights
         self.trim = trim
         self.trim_gain = trim_gain
+        self.novelty_view = novelty_view
+        self.novelty_view_subsample = novelty_view_subsample
         self.random_state = random_state
 
     def _check_params(self) -> list[tuple[int, ...]]:
@@ -240,7 +265,17 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
             )
         trim_ranges(10, self.trim)  # raises on bad shares
         NoveltyRule(self.reject_rate, self.novelty_weights)._signed_weights()  # raises too
+        if self.novelty_view is not None and not isinstance(self.novelty_view, str):
+            raise ValueError(
+                f"'novelty_view' must be a representation name or None (got {self.novelty_view!r})"
+            )
         return [tuple(int(L) for L in s) for s in sets]
+
+    def view_representations(self) -> list[str]:
+        """The keys of ``X.features`` the second view reads (none without one)."""
+        if self.novelty_view is None:
+            return []
+        return [f"{self.novelty_view}+center", f"{self.novelty_view}+vel4"]
 
     def _encode(self, X, stack=None) -> list[dict[str, np.ndarray]]:
         """Every codebook's deepest-level codeword shares per part, (n_clips, 2**depth) each:
@@ -294,9 +329,12 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
         """
         level_sets = self._check_params()
         with _internal_arrays():
-            return self._fit(level_sets, as_clipset(X, clip_ids), y, groups)
+            self._fit(level_sets, as_clipset(X, clip_ids), y, groups)
+        return self
 
-    def _fit(self, level_sets, X, y, groups):
+    def _fit(self, level_sets, X, y, groups, folds=None):
+        """The fit, on the inner ``folds`` given (the second view's: its simulation's rows
+        must be the first view's) or drawn; returns the open-set simulation (or None)."""
         ids, y = X.clip_ids, np.asarray(y)
         if y.shape != (len(X),):
             raise ValueError(f"'y' must have one label per clip, shape ({len(X)},) (got {y.shape})")
@@ -330,7 +368,8 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
 
         candidates = [(levels, k) for k in self.kernels for levels in level_sets]
         self.cv_results_ = {}
-        folds = search_folds(yi, self.n_splits, rng, groups)
+        if folds is None:
+            folds = search_folds(yi, self.n_splits, rng, groups)
         if folds:
 
             def grams():
@@ -360,16 +399,60 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
         self.svm_.fit(H, yi, ids)
         self.y_fit_ = yi
         log.extend_from("final ", self.svm_.fit_log_)
-        self._fit_trust(H, yi, folds, ids, log)
+        sim = self._fit_trust(H, yi, folds, ids, log)
+        self.view_, self.open_rule_ = None, None
+        if self.novelty_ is not None and self.view_representations():
+            # Drawn after everything else: the first view is the same with or without it.
+            self._fit_view(X, y, groups, folds, sim, int(rng.randint(0, 2**31 - 1)), log)
         self.fit_log_ = log
-        return self
+        return sim
 
-    def _fit_trust(self, H, yi, folds, ids, log) -> None:
+    def _fit_view(self, X, y, groups, folds, sim, seed, log) -> None:
+        """The second view on the same clips and inner folds, and the rule that sums both
+        views' terms (nothing where ``X`` lacks the view's features)."""
+        if not all(r in X.features for r in self.view_representations()):
+            return
+        pose, velocity = self.view_representations()
+        view = ImprovedClassifier(
+            pose_representation=pose,
+            velocity_representation=velocity,
+            depth=self.depth,
+            level_sets=self.level_sets,
+            n_codebooks=self.n_codebooks,
+            subsample=self.novelty_view_subsample,
+            n_iter=self.n_iter,
+            kernels=self.kernels,
+            C_grid=self.C_grid,
+            gamma_grid=self.gamma_grid,
+            n_splits=self.n_splits,
+            calibration=self.calibration,
+            reject_rate=self.reject_rate,
+            trim=(0.0,),
+            novelty_view=None,
+            random_state=seed,
+        )
+        other = view._fit(view._check_params(), X, y, groups, folds)
+        if view.novelty_ is None or not (
+            np.array_equal(other.held, sim.held) and np.array_equal(other.unknown, sim.unknown)
+        ):
+            return  # cannot happen on the same folds and labels; one view then
+        terms = np.hstack(
+            [
+                NoveltyRule.signed_terms(sim.distance, sim.margin, sim.density),
+                NoveltyRule.signed_terms(other.distance, other.margin, other.density),
+            ]
+        )
+        weights = (*self.novelty_weights, 1.0, 1.0, 1.0)
+        self.view_ = view
+        self.open_rule_ = ViewSumRule(self.reject_rate, weights).fit(terms, sim.unknown)
+        log.extend_from("novelty view ", view.fit_log_)
+
+    def _fit_trust(self, H, yi, folds, ids, log):
         """The calibration map and the novelty rule, from the inner folds (training clips
-        only; see :mod:`mocapdb.models.open_set`)."""
+        only; see :mod:`mocapdb.models.open_set`); returns the simulation (or None)."""
         self.calibrator_, self.novelty_ = None, None
         if not folds:
-            return
+            return None
         K = np.exp(-self.svm_.gamma_ * distances(H, H, self.selected_["kernel"]))
         R = unit_roots(H)
         sim = simulate_open_set(K, R @ R.T, yi, folds, self.svm_.C_)
@@ -381,6 +464,7 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
             self.novelty_ = NoveltyRule(self.reject_rate, self.novelty_weights).fit(
                 sim.distance, sim.margin, sim.density, sim.unknown
             )
+        return sim
 
     def _histograms(self, X) -> np.ndarray:
         check_is_fitted(self, "svm_")
@@ -456,19 +540,56 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
         return self.calibrator_.predict(m)
 
     @property
-    def threshold_(self) -> float:
-        """The novelty above which a clip is ``unknown`` (inf: never)."""
+    def open_rule(self):
+        """The rule that decides whole clips: both views' (``open_rule_``) or the per-bone
+        one's (``novelty_``, None: never ``unknown``)."""
         check_is_fitted(self, "svm_")
-        return np.inf if self.novelty_ is None else self.novelty_.threshold_
+        two = getattr(self, "open_rule_", None)
+        return self.novelty_ if two is None else two
+
+    @property
+    def threshold_(self) -> float:
+        """The novelty above which a clip (or a segment) is ``unknown`` (inf: never)."""
+        rule = self.open_rule
+        return np.inf if rule is None else rule.threshold_
+
+    def _shift(self) -> float:
+        """What moves the per-bone novelty onto :attr:`threshold_`: a range judged by the
+        per-bone view alone is ``unknown`` exactly when the per-bone rule says so."""
+        rule = self.open_rule
+        if rule is None or rule is self.novelty_ or not np.isfinite(rule.threshold_):
+            return 0.0
+        return rule.threshold_ - self.novelty_.threshold_
+
+    def _view_terms(self, X) -> np.ndarray:
+        """The terms of the clips of ``X`` as this model sees them (the second view's own
+        class, distance, margin and density), shape (n, 3)."""
+        H = self._histograms(X)
+        pred, M, _ = self._class_margins(H)
+        margin = M[np.arange(len(pred)), pred]
+        return NoveltyRule.signed_terms(*self._novelty_terms(H, pred, margin))
+
+    def _class_margins(self, H):
+        with _internal_arrays():
+            return class_margins(self.svm_.svc_, self.svm_._gram(H))
+
+    def _novelty_terms(self, H, pred, margin):
+        """(distance, margin, density) of histograms ``H`` to the training clips of ``pred``."""
+        svm = self.svm_
+        fit_roots = kept(svm.H_fit_, "unit roots", lambda: unit_roots(svm.H_fit_))
+        dist = nearest_distance(unit_roots(H), fit_roots, self.y_fit_, pred)
+        K = gram(H, svm.H_fit_, svm.kernel, svm.gamma_, fitted=True)
+        return dist, margin, class_density(K, self.y_fit_, pred)
 
     def assess(self, X=None, labels=None, *, histograms=None) -> Assessment:
         """Judge every clip of ``X`` (or ``histograms``, :meth:`transform` of it) as a
-        whole: best class, calibrated confidence, novelty and the decision. ``labels``
-        (class names, one per clip) judges that class instead of the best one."""
+        whole: best class, calibrated confidence, novelty and the decision, by the per-bone
+        view (its novelty shifted onto :attr:`threshold_`; :meth:`predict_open` adds the
+        second view). ``labels`` (class names, one per clip) judges that class instead of
+        the best one."""
         check_is_fitted(self, "svm_")
         H = self._histograms(X) if histograms is None else np.asarray(histograms)
-        with _internal_arrays():
-            pred, M, votes = class_margins(self.svm_.svc_, self.svm_._gram(H))
+        pred, M, votes = self._class_margins(H)
         if labels is not None:
             labels = np.asarray(labels)
             pred = np.minimum(np.searchsorted(self.classes_, labels), len(self.classes_) - 1)
@@ -481,13 +602,8 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
             novelty = np.full(len(pred), np.nan)
             decision = best.astype(object)
         else:
-            svm = self.svm_
-            fit_roots = kept(svm.H_fit_, "unit roots", lambda: unit_roots(svm.H_fit_))
-            dist = nearest_distance(unit_roots(H), fit_roots, self.y_fit_, pred)
-            K = gram(H, svm.H_fit_, svm.kernel, svm.gamma_, fitted=True)
-            density = class_density(K, self.y_fit_, pred)
-            novelty = self.novelty_.score(dist, margin, density)
-            decision = np.where(novelty > self.novelty_.threshold_, UNKNOWN, best).astype(object)
+            novelty = self.novelty_.score(*self._novelty_terms(H, pred, margin)) + self._shift()
+            decision = np.where(novelty > self.threshold_, UNKNOWN, best).astype(object)
         n = (
             np.array([len(x) for x in next(iter(as_clipset(X).features.values()))])
             if (X is not None)
@@ -519,11 +635,13 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
         levels = self.selected_["levels"]
         whole = self.assess(histograms=self._hist(deep, levels))
         whole.spans[:, 1] = lengths
+        # The trims are ranked by the per-bone view, which scores them (the whole clip too).
+        key_whole = whole.novelty if self.novelty_ is not None else -whole.margin
+        whole = self._both_views(X, whole)
         if not spans:
             return whole
         part = self.assess(histograms=self._hist(deep_spans, levels))
         owner = np.array([i for i, _, _ in spans])
-        key_whole = whole.novelty if self.novelty_ is not None else -whole.margin
         key_part = part.novelty if self.novelty_ is not None else -part.margin
         pick = np.full(len(lengths), -1)
         best = key_whole - self.trim_gain
@@ -543,6 +661,20 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
             -1, 2
         )
         return Assessment(**out)
+
+    def _both_views(self, X, whole: Assessment) -> Assessment:
+        """``whole`` with the novelty and decision of both views' rule, where there is a
+        second view and ``X`` holds its features."""
+        view = getattr(self, "view_", None)
+        if view is None or not all(
+            r in X.features for r in (view.pose_representation, view.velocity_representation)
+        ):
+            return whole
+        pred = np.searchsorted(self.classes_, whole.best_labels)
+        first = NoveltyRule.signed_terms(*self._novelty_terms(whole.histograms, pred, whole.margin))
+        novelty = self.open_rule_.score(np.hstack([first, view._view_terms(X)]))
+        labels = np.where(novelty > self.threshold_, UNKNOWN, whole.best_labels).astype(object)
+        return dataclasses.replace(whole, labels=labels, novelty=novelty)
 
     def predict_scores(self, X) -> tuple[np.ndarray, np.ndarray]:
         """(labels, soft scores) from one encoding pass."""

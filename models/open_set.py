@@ -29,6 +29,16 @@ on training clips cannot rank weightings (its unknowns were seen by the codebook
 rejected either way, AUROC 0.992 for both), so nothing that uses training data only picks
 them: they stay an option (``novelty_weights``), not the default.
 
+Two views (:class:`ViewSumRule`): the improved model also fits codebooks, histograms and an
+SVM on a second representation (portable joint positions, ``novelty_view``) on the same
+clips and inner folds, and a whole clip's novelty is the sum of both views' three terms,
+each standardised by the simulated knowns (equal weights, no weight chosen on anything but
+the training clips). Unseen squats look like deposits and grabs like throws to the per-bone
+terms, not to the portable ones (HDM05 open set, ``bench/openset.py``, seed 0: unknown clips
+rejected at the stored threshold 62.6% with the per-bone rule, 86.9% with both views, known
+accuracy 97.5% and 98.5%). The per-bone rule alone still ranks a clip's trims and decides on
+frame ranges (segments), whose features the second view does not have.
+
 The simulation uses the training clips only (:func:`simulate_open_set`). In every inner fold
 (whole subjects held out where there are subjects) and for every class ``h`` in turn, an SVM
 is fitted on the fold's training clips without class ``h`` and scores the held-out clips:
@@ -57,6 +67,7 @@ __all__ = [
     "UNKNOWN",
     "NoveltyRule",
     "Simulation",
+    "ViewSumRule",
     "auroc",
     "class_density",
     "nearest_distance",
@@ -126,6 +137,7 @@ class Simulation:
     margin: np.ndarray  # (m,) weakest margin of the predicted class
     density: np.ndarray  # (m,) log mean kernel value to the predicted class
     unknown: np.ndarray  # (m,) bool: the clip is of the held-out class
+    held: np.ndarray  # (m,) int: the row's clip (index into the training clips)
     oof_margin: np.ndarray  # (n_held,) with every class trained: for calibration
     oof_correct: np.ndarray  # (n_held,) bool
 
@@ -145,7 +157,7 @@ def simulate_open_set(K, A, y, folds, C: float) -> Simulation:
         The model's SVM C.
     """
     y = np.asarray(y)
-    dist, marg, dens, unk, oof_m, oof_c = [], [], [], [], [], []
+    dist, marg, dens, unk, held, oof_m, oof_c = [], [], [], [], [], [], []
     for tr, ho in folds:
         classes = np.unique(y[tr])
         if len(classes) < 2:
@@ -163,11 +175,20 @@ def simulate_open_set(K, A, y, folds, C: float) -> Simulation:
             marg.append(M[np.arange(len(ho)), pred])
             dens.append(class_density(K[np.ix_(ho, keep)], y[keep], rest[pred]))
             unk.append(y[ho] == h)
+            held.append(ho)
 
     def cat(parts, dtype=np.float64):
         return np.concatenate(parts).astype(dtype) if parts else np.zeros(0, dtype)
 
-    return Simulation(cat(dist), cat(marg), cat(dens), cat(unk, bool), cat(oof_m), cat(oof_c, bool))
+    return Simulation(
+        cat(dist),
+        cat(marg),
+        cat(dens),
+        cat(unk, bool),
+        cat(held, np.int64),
+        cat(oof_m),
+        cat(oof_c, bool),
+    )
 
 
 def _fit_score(K, y, tr, ho, C):
@@ -224,20 +245,14 @@ class NoveltyRule(BaseEstimator):
             self.scale_ = np.maximum(F[known].std(axis=0), 1e-6)
         else:
             self.center_, self.scale_ = np.zeros(3), np.ones(3)
-        novelty = self.score(distance, margin, density)
-        self.threshold_ = float(np.quantile(novelty[known], 1 - r)) if known.any() else np.inf
-        self.known_quantiles_ = {
-            f"{q:g}": float(np.quantile(novelty[known], 1 - q)) if known.any() else None
-            for q in REPORTED_RATES
-        }
-        self.sim_ = {
-            "n_known": int(known.sum()),
-            "n_unknown": int(unknown.sum()),
-            "auroc": auroc(novelty, unknown),
-            "known_kept": _share(novelty[known] <= self.threshold_),
-            "unknown_rejected": _share(novelty[unknown] > self.threshold_),
-        }
+        _set_threshold(self, self.score(distance, margin, density), unknown, r)
         return self
+
+    @staticmethod
+    def signed_terms(distance, margin, density) -> np.ndarray:
+        """The three terms, each signed so that higher is more novel, shape (n, 3): what
+        :class:`ViewSumRule` adds up over views."""
+        return NoveltyRule._features(distance, margin, density) * np.asarray(NoveltyRule.SIGNS)
 
     @staticmethod
     def _features(distance, margin, density) -> np.ndarray:
@@ -274,6 +289,100 @@ class NoveltyRule(BaseEstimator):
             "threshold": self.threshold_ if np.isfinite(self.threshold_) else None,
             "simulation": self.sim_,
         }
+
+
+class ViewSumRule(BaseEstimator):
+    """The novelty of a clip seen through several views: the sum of every view's terms
+    (:meth:`NoveltyRule.signed_terms`), each standardised by the simulated known clips, so
+    every term weighs the same; thresholded as :class:`NoveltyRule` is.
+
+    Parameters
+    ----------
+    reject_rate : float, default 0.05
+        Share of the simulation's known clips the threshold rejects, in (0, 1).
+    weights : sequence of float or None, default None
+        Weight of each standardised term, each >= 0; None: 1 for every term.
+
+    Attributes
+    ----------
+    center_, scale_ : ndarray, shape (n_terms,)
+    threshold_ : float
+    known_quantiles_ : dict of str to float
+    sim_ : dict
+        As :class:`NoveltyRule`'s.
+    """
+
+    def __init__(self, reject_rate=0.05, weights=None):
+        self.reject_rate = reject_rate
+        self.weights = weights
+
+    def fit(self, terms, unknown):
+        """``terms`` (m, n_terms): the simulation's rows, higher = more novel; ``unknown``
+        (m,) bool: the row's clip is of the class held out."""
+        r = self.reject_rate
+        if isinstance(r, bool) or not isinstance(r, int | float) or not 0 < r < 1:
+            raise ValueError(f"'reject_rate' must be a number in (0, 1) (got {r!r})")
+        T = np.asarray(terms, dtype=np.float64)
+        unknown = np.asarray(unknown, dtype=bool)
+        if T.ndim != 2 or T.shape[0] != len(unknown):
+            raise ValueError(
+                f"'terms' must have shape (len(unknown), n_terms) = ({len(unknown)}, n) "
+                f"(got {T.shape})"
+            )
+        self.weights_ = self._weights(T.shape[1])
+        known = ~unknown
+        if known.sum() >= 2:
+            self.center_ = T[known].mean(axis=0)
+            self.scale_ = np.maximum(T[known].std(axis=0), 1e-6)
+        else:
+            self.center_, self.scale_ = np.zeros(T.shape[1]), np.ones(T.shape[1])
+        _set_threshold(self, self.score(T), unknown, r)
+        return self
+
+    def _weights(self, n: int) -> np.ndarray:
+        if self.weights is None:
+            return np.ones(n)
+        w = np.asarray(self.weights, dtype=np.float64) if _numbers(self.weights) else None
+        if w is None or w.shape != (n,) or not np.all(np.isfinite(w)) or np.any(w < 0):
+            raise ValueError(f"'weights' must be {n} finite numbers >= 0 (got {self.weights!r})")
+        return w
+
+    def score(self, terms) -> np.ndarray:
+        """Novelty of clips with these terms (n, n_terms), shape (n,)."""
+        check_is_fitted(self, "center_")
+        Z = (np.asarray(terms, dtype=np.float64) - self.center_) / self.scale_
+        return Z @ self.weights_
+
+    def describe(self) -> dict:
+        check_is_fitted(self, "center_")
+        return {
+            "rule": "weighted sum of the standardised terms of every view",
+            "weights": self.weights_.tolist(),
+            "reject_rate": self.reject_rate,
+            "known_quantiles": self.known_quantiles_,
+            "center": self.center_.tolist(),
+            "scale": self.scale_.tolist(),
+            "threshold": self.threshold_ if np.isfinite(self.threshold_) else None,
+            "simulation": self.sim_,
+        }
+
+
+def _set_threshold(rule, novelty, unknown, r) -> None:
+    """The ``1 - r`` quantile of the known rows' novelty as ``rule.threshold_``, the other
+    reported rates' as ``known_quantiles_``, and what the simulation measured as ``sim_``."""
+    known = ~unknown
+    rule.threshold_ = float(np.quantile(novelty[known], 1 - r)) if known.any() else np.inf
+    rule.known_quantiles_ = {
+        f"{q:g}": float(np.quantile(novelty[known], 1 - q)) if known.any() else None
+        for q in REPORTED_RATES
+    }
+    rule.sim_ = {
+        "n_known": int(known.sum()),
+        "n_unknown": int(unknown.sum()),
+        "auroc": auroc(novelty, unknown),
+        "known_kept": _share(novelty[known] <= rule.threshold_),
+        "unknown_rejected": _share(novelty[unknown] > rule.threshold_),
+    }
 
 
 def _numbers(v) -> bool:

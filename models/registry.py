@@ -108,12 +108,24 @@ class Improved(Method):
 
         if representation is None:
             return ImprovedClassifier(random_state=random_state)
-        # Poses centred per clip, velocities over 4 frames, as the default's are.
+        # Poses centred per clip, velocities over 4 frames, as the default's are; one view
+        # (the second one, portable, is what a portable model already is, and a per-bone
+        # one would not read every rig as a portable model must).
         return ImprovedClassifier(
             pose_representation=f"{representation}+center",
             velocity_representation=f"{representation}+vel4",
+            novelty_view=None,
             random_state=random_state,
         )
+
+    def representations(self, est) -> list[str]:
+        reps = super().representations(est)
+        view = getattr(est, "view_representations", None)  # the range classifier has none
+        # A fitted model reads the second view's features only if it has one (a corpus
+        # whose rigs the portable features cannot pose is fitted with one view).
+        if view is None or (hasattr(est, "svm_") and getattr(est, "view_", None) is None):
+            return reps
+        return reps + view()
 
     def predict(self, est, ds) -> Prediction:
         from mocapdb.models.open_set import unit_roots
@@ -136,7 +148,7 @@ class Improved(Method):
         return unit_roots(est.transform(ds))
 
     def trust(self, est) -> dict:
-        cal, rule = est.calibrator_, est.novelty_
+        cal, rule = est.calibrator_, est.open_rule
         return {
             "novelty_threshold": None if rule is None else rule.describe()["threshold"],
             "calibration": {

@@ -3,6 +3,8 @@ unit tests first, then one real HDM05 model trained without one class."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from conftest import copy_db
@@ -23,6 +25,7 @@ from mocapdb.models.improved import ImprovedClassifier
 from mocapdb.models.open_set import (
     DEFAULT_WEIGHTS,
     NoveltyRule,
+    ViewSumRule,
     auroc,
     simulate_open_set,
     unit_roots,
@@ -130,6 +133,57 @@ def test_novelty_weights_weigh_each_standardised_feature():
         ImprovedClassifier(novelty_weights=(1.0,)).fit(*synthetic_clips(3, 4)[:2])
 
 
+def test_view_sum_rule_adds_the_standardised_terms():
+    rng = np.random.default_rng(4)
+    T = rng.normal(size=(300, 6)) * [1, 2, 3, 0.5, 0.1, 10] + [0, 1, -2, 5, 0, 3]
+    unknown = np.zeros(300, bool)
+    unknown[:30] = True
+    T[unknown] += 2.0
+    z = (T - T[~unknown].mean(0)) / T[~unknown].std(0)
+    rule = ViewSumRule(0.05).fit(T, unknown)
+    np.testing.assert_allclose(rule.score(T), z.sum(1), atol=1e-9)
+    assert np.mean(rule.score(T)[~unknown] > rule.threshold_) == pytest.approx(0.05, abs=0.01)
+    assert rule.sim_["unknown_rejected"] > 0.9 and rule.describe()["weights"] == [1.0] * 6
+    w = (0.0, 1.0, 1.0, 2.0, 0.0, 0.5)
+    np.testing.assert_allclose(ViewSumRule(0.05, w).fit(T, unknown).score(T), z @ w, atol=1e-9)
+    with pytest.raises(ValueError, match="'weights' must be 6 finite numbers >= 0"):
+        ViewSumRule(weights=(1.0,) * 5).fit(T, unknown)
+    with pytest.raises(ValueError, match="'terms' must have shape"):
+        ViewSumRule().fit(T[:10], unknown)
+
+
+def test_second_view_joins_the_novelty_and_never_names_a_clip():
+    X, y, subjects = synthetic_clips(n_classes=4, n_per_class=6)
+    raw, parts = X.features["raw"], X.parts["raw"]
+    both = ClipSet(
+        {
+            "raw": raw,
+            "raw+center": [x - x.mean(0) for x in raw],
+            "raw+vel4": [
+                np.vstack([x[4:] - x[:-4], np.repeat(x[-1:] - x[-5:-4], 4, 0)]) for x in raw
+            ],
+        },
+        {"raw": parts, "raw+center": parts, "raw+vel4": parts},
+        X.clip_ids,
+    )
+    seen = y != "c3"
+    params = dict(SMALL_IMPROVED, novelty_view="raw", novelty_view_subsample=1, random_state=0)
+    model = ImprovedClassifier(**params).fit(both.subset(seen), y[seen], groups=subjects[seen])
+    assert model.view_ is not None and model.open_rule_.center_.shape == (6,)
+    assert model.threshold_ == model.open_rule_.threshold_
+    a = model.predict_open(both)
+    assert auroc(a.novelty, ~seen) > 0.9 and np.mean(a.labels[~seen] == UNKNOWN) > 0.5
+    # Without the second view's features: the per-bone rule, on the same threshold.
+    one = model.predict_open(X)
+    np.testing.assert_array_equal(a.best_labels, one.best_labels)
+    np.testing.assert_array_equal(one.labels == UNKNOWN, model.assess(X).labels == UNKNOWN)
+    # Fitted without them: one view, and the first view is the same model either way.
+    solo = ImprovedClassifier(**params).fit(X.subset(seen), y[seen], groups=subjects[seen])
+    assert solo.view_ is None and solo.open_rule is solo.novelty_
+    assert solo.novelty_.threshold_ == model.novelty_.threshold_
+    np.testing.assert_array_equal(solo.predict_open(X).best_labels, one.best_labels)
+
+
 def test_simulation_holds_out_each_class_in_each_fold():
     rng = np.random.default_rng(2)
     H = rng.dirichlet(np.ones(16), size=30)
@@ -200,10 +254,7 @@ def hdm05_open(real_db, data_dir, tmp_path_factory):
     import_labels(con, data_dir / "hdm05" / "labels.csv", source="hdm05")
     model = ImprovedClassifier(random_state=0)
     ds = load_dataset(
-        con,
-        [model.pose_representation, model.velocity_representation],
-        source="hdm05",
-        keep_frames=True,
+        con, METHODS["improved"].representations(model), source="hdm05", keep_frames=True
     )
     layouts = Layouts(con)
     layout = {s: layouts[s] for s in ("mm", "tr")}
@@ -259,6 +310,52 @@ def test_whole_clip_label_follows_the_dominant_motion(hdm05_open):
     assert right >= 0.85 and right >= right_whole + 0.5, (right, right_whole, labels)
 
 
+@pytest.fixture(scope="module")
+def hdm05_no_grabs(real_db, data_dir, tmp_path_factory):
+    """The registry's default model trained on the training actors' clips without the grabs
+    (which the per-bone view takes for throws), and the test actors' clips."""
+    db = copy_db(real_db, tmp_path_factory.mktemp("open_set_grabs"))
+    return fit_without(METHODS["improved"].build(0), "grabHighR", db, data_dir)
+
+
+def fit_without(model, held_out, db, data_dir):
+    """``model`` fitted on the HDM05 training actors' clips of every class but ``held_out``
+    (inner folds by subject), and the test actors' clips."""
+    con = mocapdb.connect(db)
+    import_labels(con, data_dir / "hdm05" / "labels.csv", source="hdm05")
+    ds = load_dataset(con, METHODS["improved"].representations(model), source="hdm05")
+    con.close()
+    (fold,) = folds("xsub", ds.labels, ds.subjects)
+    train = fold.train[ds.labels[fold.train] != held_out]
+    model.fit(ds.subset(train), ds.labels[train], groups=ds.subjects[train])
+    return model, ds.subset(fold.test)
+
+
+def test_second_view_rejects_unseen_grabs_the_per_bone_view_accepts(hdm05_no_grabs):
+    """Unseen grabs look like throws to the per-bone view (its rule alone rejected 5 of 13,
+    seed 0 of bench/openset.py), not to both views summed (13 of 13); known clips stay
+    accepted and right."""
+    model, test = hdm05_no_grabs
+    assert model.view_ is not None and model.open_rule is model.open_rule_
+    assert METHODS["improved"].representations(model)[2:] == model.view_representations()
+    assert any(what.startswith("novelty view ") for what, _ in model.fit_log_)
+    grab = test.labels == "grabHighR"
+    a = model.predict_open(test)
+    per_bone = model.assess(test)  # the per-bone rule, on the same threshold
+    assert np.mean(per_bone.labels[grab] == UNKNOWN) <= 0.5
+    assert np.mean(a.labels[grab] == UNKNOWN) >= 0.8
+    assert auroc(a.novelty, grab) > auroc(per_bone.novelty, grab)
+    assert np.mean(a.labels[~grab] == test.labels[~grab]) >= 0.95
+    # The second view never names a clip: the best classes are the per-bone view's, and
+    # clips without the second view's features are judged by the per-bone rule.
+    one = dataclasses.replace(
+        test, features={r: test.features[r] for r in METHODS["improved"].representations(model)[:2]}
+    )
+    b = model.predict_open(one)
+    np.testing.assert_array_equal(a.best_labels, b.best_labels)
+    np.testing.assert_array_equal(b.labels == UNKNOWN, per_bone.labels == UNKNOWN)
+
+
 # --- the portable model without squats --------------------------------------------------------
 
 
@@ -272,16 +369,8 @@ def hdm05_no_squats(real_db, data_dir, tmp_path_factory):
     portable``) trained on the training actors' clips without squats, and the test actors'
     clips."""
     db = copy_db(real_db, tmp_path_factory.mktemp("open_set_portable"))
-    con = mocapdb.connect(db)
-    import_labels(con, data_dir / "hdm05" / "labels.csv", source="hdm05")
-    kind = METHODS["improved"]
-    model = kind.build(0, "portable").set_params(novelty_weights=DENSITY_TWICE)
-    ds = load_dataset(con, kind.representations(model), source="hdm05")
-    con.close()
-    (fold,) = folds("xsub", ds.labels, ds.subjects)
-    train = fold.train[ds.labels[fold.train] != "squat1Reps"]
-    model.fit(ds.subset(train), ds.labels[train], groups=ds.subjects[train])
-    return model, ds.subset(fold.test)
+    model = METHODS["improved"].build(0, "portable").set_params(novelty_weights=DENSITY_TWICE)
+    return fit_without(model, "squat1Reps", db, data_dir)
 
 
 def test_portable_model_ranks_unseen_squats_as_novel(hdm05_no_squats):

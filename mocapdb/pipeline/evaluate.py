@@ -192,7 +192,7 @@ def _open_row(seed, fold, truth, a: Prediction, est) -> dict:
 
     unknown = truth == fold.unknown
     novelty = np.nan_to_num(np.asarray(a.novelty, float), nan=-np.inf)
-    rule = getattr(est, "novelty_", None)
+    rule = getattr(est, "open_rule", None)
     return {
         "seed": seed,
         "held_out": fold.unknown,

@@ -24,7 +24,8 @@ from mocapdb.errors import ModelError, known_or_hint
 from mocapdb.models.registry import DEFAULT_METHOD
 from mocapdb.models.registry import method as method_of
 from mocapdb.pipeline.codebooks import parse_representation, store_codebooks
-from mocapdb.pipeline.dataset import load_dataset
+from mocapdb.pipeline.dataset import labelled_clips, load_dataset
+from mocapdb.pipeline.frames import Layouts, clip_subjects
 
 # Model names become file names and codebook ids: no path separators, no leading dot.
 _MODEL_NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.:+-]{0,127}$")
@@ -78,6 +79,8 @@ def train_model(
     if representation is not None:
         parse_representation(representation)
     est = kind.build(random_state, representation)
+    if getattr(est, "novelty_view", None) is not None and not _rigged(corpus, labels_source):
+        est.set_params(novelty_view=None)  # the second view poses every training skeleton
     ds = load_dataset(corpus, kind.representations(est), source=labels_source)
     classes = sorted(set(ds.labels.tolist()))
     if len(classes) < 2:
@@ -148,6 +151,14 @@ def _store_encoders(corpus, model, kind, est, ds, random_state, fit_seconds) -> 
         store_codebooks(corpus, row, dict(enc.trees_))
         ids.append(cb_id)
     return ids
+
+
+def _rigged(corpus: Corpus, labels_source: str | None) -> bool:
+    """Whether every skeleton of the training clips has a rig, which the portable
+    features (the improved model's second view) need."""
+    ids = [c for c, _ in labelled_clips(corpus, labels_source)]
+    layouts = Layouts(corpus)
+    return all(layouts[s].rig is not None for s in set(clip_subjects(corpus, ids).values()))
 
 
 def base_representation(row: dict) -> str | None:
