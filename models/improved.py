@@ -62,9 +62,11 @@ from mocapdb.models.open_set import (
     ViewSumRule,
     class_density,
     nearest_distance,
+    nearest_from_affinity,
     simulate_open_set,
     unit_roots,
 )
+from mocapdb.models.string_term import pack, string_affinity, string_sets, unpack
 from mocapdb.models.svm import (
     KERNELS,
     class_margins,
@@ -146,6 +148,10 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
     novelty_view_subsample : int, default 8
         ``subsample`` of the second view's codebooks (every 8th frame: its codebooks are a
         third of the fit time they would be on every 4th).
+    string_levels : sequence of int, default (3, 4, 5)
+        Candidate levels of a motion-string term in the two-view rule
+        (:mod:`mocapdb.models.string_term`): the level, or no term, whose rule ranks the
+        simulated unknowns best (AUROC on the training clips) is kept. ``()``: no term.
     trim : sequence of float, default (0.0, 0.2)
         Shares cut off each end of a clip to form the candidate ranges of
         :meth:`predict_open` (``(0.0,)``: the whole clip only).
@@ -183,6 +189,11 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
         The second view (``novelty_view``), or None.
     open_rule_ : ViewSumRule or None
         Both views' terms summed: the rule that decides whole clips (None without a view).
+    string_level_ : int or None
+        The level of the motion-string term in ``open_rule_`` (None: no such term).
+    strings_ : list of (ndarray, ndarray)
+        The training clips' strings at that level, per (encoder, part) of the first codebook
+        set, packed (:func:`mocapdb.models.string_term.pack`).
     fit_log_ : FitLog
         The codebooks, the model selection and the final SVM, with the clip ids each saw.
 
@@ -212,6 +223,7 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
         trim_gain=4.0,
         novelty_view="portable",
         novelty_view_subsample=8,
+        string_levels=(3, 4, 5),
         random_state=None,
     ):
         self.pose_representation = pose_representation
@@ -232,6 +244,7 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
         self.trim_gain = trim_gain
         self.novelty_view = novelty_view
         self.novelty_view_subsample = novelty_view_subsample
+        self.string_levels = string_levels
         self.random_state = random_state
 
     def _check_params(self) -> list[tuple[int, ...]]:
@@ -269,6 +282,11 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
             raise ValueError(
                 f"'novelty_view' must be a representation name or None (got {self.novelty_view!r})"
             )
+        levels = self.string_levels
+        if isinstance(levels, str) or not all(
+            isinstance(L, int | np.integer) and not isinstance(L, bool) and L >= 1 for L in levels
+        ):
+            raise ValueError(f"'string_levels' must be a sequence of ints >= 1 (got {levels!r})")
         return [tuple(int(L) for L in s) for s in sets]
 
     def view_representations(self) -> list[str]:
@@ -277,24 +295,33 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
             return []
         return [f"{self.novelty_view}+center", f"{self.novelty_view}+vel4"]
 
-    def _encode(self, X, stack=None) -> list[dict[str, np.ndarray]]:
+    def _encode(self, X, stack=None, first=None) -> list[dict[str, np.ndarray]]:
         """Every codebook's deepest-level codeword shares per part, (n_clips, 2**depth) each:
-        one ``bincount`` over all clips, from which every level is a sum of adjacent bins."""
+        one ``bincount`` over all clips, from which every level is a sum of adjacent bins.
+        ``first``, a list, receives the codes of the first codebook set's encoders."""
         out = []
         stack = stack or FrameStack(X)
-        for _, enc in self.encoders_:
+        for k, (_, enc) in enumerate(self.encoders_):
             codes = enc.transform(X, stack)
+            if first is not None and k < self._set_size():
+                first.append(codes)
             out.append({part: deep_shares(codes[part], enc.depths_[part]) for part in BODY_PARTS})
         return out
 
-    def _encode_with_spans(self, X, spans):
+    def _set_size(self) -> int:
+        """Encoders per codebook set (pose, and velocity if any)."""
+        return len(self.encoders_) // self.n_codebooks
+
+    def _encode_with_spans(self, X, spans, first=None):
         """:meth:`_encode` of the clips of ``X`` and of their ranges ``(i, a, b)``. A range of
         an uncentred representation is a slice of the clip's codes; a centred one is
-        re-centred on its own mean and encoded again."""
+        re-centred on its own mean and encoded again. ``first``: as :meth:`_encode`'s."""
         whole, ranges = [], []
         stack, sliced = FrameStack(X), None
-        for _, enc in self.encoders_:
+        for k, (_, enc) in enumerate(self.encoders_):
             codes = enc.transform(X, stack)
+            if first is not None and k < self._set_size():
+                first.append(codes)
             whole.append({p: deep_shares(codes[p], enc.depths_[p]) for p in BODY_PARTS})
             if Representation.parse(enc.representation).center:
                 if sliced is None:
@@ -363,7 +390,8 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
                 )
                 self.encoders_.append((stream, enc.fit(X, stack=stack)))
                 log.extend_from(f"set {j} ", enc.fit_log_)
-        deep = self._encode(X, stack)
+        first = []
+        deep = self._encode(X, stack, first)
         del stack
 
         candidates = [(levels, k) for k in self.kernels for levels in level_sets]
@@ -399,19 +427,41 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
         self.svm_.fit(H, yi, ids)
         self.y_fit_ = yi
         log.extend_from("final ", self.svm_.fit_log_)
-        sim = self._fit_trust(H, yi, folds, ids, log)
-        self.view_, self.open_rule_ = None, None
-        if self.novelty_ is not None and self.view_representations():
+        two_views = bool(self.view_representations()) and all(
+            r in X.features for r in self.view_representations()
+        )
+        levels = list(self.string_levels) if (two_views and folds) else []
+        sets = {L: string_sets(first, self._first_depths(), L) for L in levels}
+        sim = self._fit_trust(H, yi, folds, ids, log, [string_affinity(sets[L]) for L in levels])
+        self.view_, self.open_rule_, self.string_level_, self.strings_ = None, None, None, []
+        if self.novelty_ is not None and two_views:
             # Drawn after everything else: the first view is the same with or without it.
-            self._fit_view(X, y, groups, folds, sim, int(rng.randint(0, 2**31 - 1)), log)
+            terms = self._fit_view(X, y, groups, folds, sim, int(rng.randint(0, 2**31 - 1)), log)
+            if terms is not None and levels:
+                self._pick_string_level(sim, terms, levels, sets)
         self.fit_log_ = log
         return sim
 
-    def _fit_view(self, X, y, groups, folds, sim, seed, log) -> None:
+    def _first_depths(self) -> list[dict]:
+        return [enc.depths_ for _, enc in self.encoders_[: self._set_size()]]
+
+    def _pick_string_level(self, sim, two, levels, sets) -> None:
+        """The motion-string level (or none) whose two-view rule ranks the simulated
+        unknowns best (training clips only; ties keep the rule with fewer terms); ``two``:
+        the simulation's two-view terms."""
+        best = self.open_rule_
+        for k, L in enumerate(levels):
+            terms = np.column_stack([two, sim.nearest[:, k]])
+            rule = ViewSumRule(self.reject_rate, (*best.weights[:6], 1.0)).fit(terms, sim.unknown)
+            if rule.sim_["auroc"] > best.sim_["auroc"]:
+                best, self.string_level_ = rule, L
+        self.open_rule_ = best
+        if self.string_level_ is not None:
+            self.strings_ = [pack(s) for s in sets[self.string_level_]]
+
+    def _fit_view(self, X, y, groups, folds, sim, seed, log):
         """The second view on the same clips and inner folds, and the rule that sums both
-        views' terms (nothing where ``X`` lacks the view's features)."""
-        if not all(r in X.features for r in self.view_representations()):
-            return
+        views' terms; returns the simulation's terms (None: one view)."""
         pose, velocity = self.view_representations()
         view = ImprovedClassifier(
             pose_representation=pose,
@@ -435,7 +485,7 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
         if view.novelty_ is None or not (
             np.array_equal(other.held, sim.held) and np.array_equal(other.unknown, sim.unknown)
         ):
-            return  # cannot happen on the same folds and labels; one view then
+            return None  # cannot happen on the same folds and labels; one view then
         terms = np.hstack(
             [
                 NoveltyRule.signed_terms(sim.distance, sim.margin, sim.density),
@@ -446,8 +496,9 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
         self.view_ = view
         self.open_rule_ = ViewSumRule(self.reject_rate, weights).fit(terms, sim.unknown)
         log.extend_from("novelty view ", view.fit_log_)
+        return terms
 
-    def _fit_trust(self, H, yi, folds, ids, log):
+    def _fit_trust(self, H, yi, folds, ids, log, affinities=()):
         """The calibration map and the novelty rule, from the inner folds (training clips
         only; see :mod:`mocapdb.models.open_set`); returns the simulation (or None)."""
         self.calibrator_, self.novelty_ = None, None
@@ -455,7 +506,7 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
             return None
         K = np.exp(-self.svm_.gamma_ * distances(H, H, self.selected_["kernel"]))
         R = unit_roots(H)
-        sim = simulate_open_set(K, R @ R.T, yi, folds, self.svm_.C_)
+        sim = simulate_open_set(K, R @ R.T, yi, folds, self.svm_.C_, affinities)
         log.add("open-set simulation", ids)
         if len(sim.oof_margin):
             self.calibrator_ = ConfidenceCalibrator(self.calibration)
@@ -631,13 +682,14 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
         X = as_clipset(X)
         lengths = np.array([len(x) for x in next(iter(X.features.values()))], dtype=np.int64)
         spans = [(i, a, b) for i, n in enumerate(lengths) for a, b in trim_ranges(n, self.trim)[1:]]
-        deep, deep_spans = self._encode_with_spans(X, spans)
+        first = []
+        deep, deep_spans = self._encode_with_spans(X, spans, first)
         levels = self.selected_["levels"]
         whole = self.assess(histograms=self._hist(deep, levels))
         whole.spans[:, 1] = lengths
         # The trims are ranked by the per-bone view, which scores them (the whole clip too).
         key_whole = whole.novelty if self.novelty_ is not None else -whole.margin
-        whole = self._both_views(X, whole)
+        whole = self._both_views(X, whole, first)
         if not spans:
             return whole
         part = self.assess(histograms=self._hist(deep_spans, levels))
@@ -662,17 +714,25 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
         )
         return Assessment(**out)
 
-    def _both_views(self, X, whole: Assessment) -> Assessment:
+    def _both_views(self, X, whole: Assessment, first) -> Assessment:
         """``whole`` with the novelty and decision of both views' rule, where there is a
-        second view and ``X`` holds its features."""
+        second view and ``X`` holds its features (``first``: the codes of the first
+        codebook set, for the motion-string term)."""
         view = getattr(self, "view_", None)
         if view is None or not all(
             r in X.features for r in (view.pose_representation, view.velocity_representation)
         ):
             return whole
         pred = np.searchsorted(self.classes_, whole.best_labels)
-        first = NoveltyRule.signed_terms(*self._novelty_terms(whole.histograms, pred, whole.margin))
-        novelty = self.open_rule_.score(np.hstack([first, view._view_terms(X)]))
+        first_terms = NoveltyRule.signed_terms(
+            *self._novelty_terms(whole.histograms, pred, whole.margin)
+        )
+        terms = [first_terms, view._view_terms(X)]
+        if getattr(self, "string_level_", None) is not None:
+            queries = string_sets(first, self._first_depths(), self.string_level_)
+            S = string_affinity(queries, [unpack(*s) for s in self.strings_])
+            terms.append(nearest_from_affinity(S, self.y_fit_, pred)[:, None])
+        novelty = self.open_rule_.score(np.hstack(terms))
         labels = np.where(novelty > self.threshold_, UNKNOWN, whole.best_labels).astype(object)
         return dataclasses.replace(whole, labels=labels, novelty=novelty)
 

@@ -138,11 +138,12 @@ class Simulation:
     density: np.ndarray  # (m,) log mean kernel value to the predicted class
     unknown: np.ndarray  # (m,) bool: the clip is of the held-out class
     held: np.ndarray  # (m,) int: the row's clip (index into the training clips)
+    nearest: np.ndarray  # (m, n_affinities) 1 - the largest of each further affinity
     oof_margin: np.ndarray  # (n_held,) with every class trained: for calibration
     oof_correct: np.ndarray  # (n_held,) bool
 
 
-def simulate_open_set(K, A, y, folds, C: float) -> Simulation:
+def simulate_open_set(K, A, y, folds, C: float, affinities=()) -> Simulation:
     """Leave-one-class-out inside every inner fold, on a precomputed kernel.
 
     Parameters
@@ -155,9 +156,12 @@ def simulate_open_set(K, A, y, folds, C: float) -> Simulation:
     folds : sequence of (train_idx, held_idx)
     C : float
         The model's SVM C.
+    affinities : sequence of ndarray, shape (n, n) each
+        Further affinities between the training clips (e.g. of their motion strings): each
+        gives a column of ``nearest``, as ``A`` gives ``distance``.
     """
     y = np.asarray(y)
-    dist, marg, dens, unk, held, oof_m, oof_c = [], [], [], [], [], [], []
+    dist, marg, dens, unk, held, near, oof_m, oof_c = [], [], [], [], [], [], [], []
     for tr, ho in folds:
         classes = np.unique(y[tr])
         if len(classes) < 2:
@@ -176,6 +180,16 @@ def simulate_open_set(K, A, y, folds, C: float) -> Simulation:
             dens.append(class_density(K[np.ix_(ho, keep)], y[keep], rest[pred]))
             unk.append(y[ho] == h)
             held.append(ho)
+            near.append(
+                np.column_stack(
+                    [
+                        nearest_from_affinity(S[np.ix_(ho, keep)], y[keep], rest[pred])
+                        for S in affinities
+                    ]
+                )
+                if len(affinities)
+                else np.zeros((len(ho), 0))
+            )
 
     def cat(parts, dtype=np.float64):
         return np.concatenate(parts).astype(dtype) if parts else np.zeros(0, dtype)
@@ -186,6 +200,7 @@ def simulate_open_set(K, A, y, folds, C: float) -> Simulation:
         cat(dens),
         cat(unk, bool),
         cat(held, np.int64),
+        np.vstack(near) if near else np.zeros((0, len(affinities))),
         cat(oof_m),
         cat(oof_c, bool),
     )

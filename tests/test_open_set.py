@@ -19,7 +19,7 @@ from mocapdb.models.calibration import (
     expected_calibration_error,
     reliability,
 )
-from mocapdb.models.clips import ClipSet
+from mocapdb.models.clips import BODY_PARTS, ClipSet
 from mocapdb.models.dominant import slice_clips, trim_ranges
 from mocapdb.models.improved import ImprovedClassifier
 from mocapdb.models.open_set import (
@@ -169,8 +169,18 @@ def test_second_view_joins_the_novelty_and_never_names_a_clip():
     seen = y != "c3"
     params = dict(SMALL_IMPROVED, novelty_view="raw", novelty_view_subsample=1, random_state=0)
     model = ImprovedClassifier(**params).fit(both.subset(seen), y[seen], groups=subjects[seen])
-    assert model.view_ is not None and model.open_rule_.center_.shape == (6,)
-    assert model.threshold_ == model.open_rule_.threshold_
+    assert model.view_ is not None and model.threshold_ == model.open_rule_.threshold_
+    # The string level, or none, that ranks the simulated unknowns best on the training clips.
+    plain = ImprovedClassifier(**dict(params, string_levels=()))
+    plain.fit(both.subset(seen), y[seen], groups=subjects[seen])
+    assert plain.string_level_ is None and plain.open_rule_.center_.shape == (6,)
+    assert model.open_rule_.sim_["auroc"] >= plain.open_rule_.sim_["auroc"]
+    if model.string_level_ is None:
+        assert model.open_rule_.center_.shape == (6,) and model.strings_ == []
+    else:
+        assert model.string_level_ in (3, 4, 5) and model.open_rule_.center_.shape == (7,)
+        assert len(model.strings_) == len(BODY_PARTS)  # one stream, one set: 5 parts
+        assert model.open_rule_.sim_["auroc"] > plain.open_rule_.sim_["auroc"]
     a = model.predict_open(both)
     assert auroc(a.novelty, ~seen) > 0.9 and np.mean(a.labels[~seen] == UNKNOWN) > 0.5
     # Without the second view's features: the per-bone rule, on the same threshold.
