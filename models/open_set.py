@@ -33,11 +33,12 @@ Two views (:class:`ViewSumRule`): the improved model also fits codebooks, histog
 SVM on a second representation (portable joint positions, ``novelty_view``) on the same
 clips and inner folds, and a whole clip's novelty is the sum of both views' three terms,
 each standardised by the simulated knowns (equal weights, no weight chosen on anything but
-the training clips). Unseen squats look like deposits and grabs like throws to the per-bone
-terms, not to the portable ones (HDM05 open set, ``bench/openset.py``, seed 0: unknown clips
-rejected at the stored threshold 62.6% with the per-bone rule, 86.9% with both views, known
-accuracy 97.5% and 98.5%). The per-bone rule alone still ranks a clip's trims and decides on
-frame ranges (segments), whose features the second view does not have.
+the training clips), plus a motion-string term (:mod:`mocapdb.models.string_term`, in
+``nearest``). Unseen grabs look like throws to the per-bone terms, not to the portable ones
+(HDM05 open set, ``bench/openset.py``, seeds 0-2: unknown clips rejected at the stored
+threshold 64.0% with the per-bone rule, 83.8% with both views, 86.2% with the strings; known
+accuracy 97.7%, 98.6%, 98.0%). The per-bone rule alone still ranks a clip's trims and decides
+on frame ranges (segments), whose features the second view does not have.
 
 The simulation uses the training clips only (:func:`simulate_open_set`). In every inner fold
 (whole subjects held out where there are subjects) and for every class ``h`` in turn, an SVM

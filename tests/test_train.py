@@ -287,3 +287,16 @@ def test_model_row_shows_its_threshold_and_calibration(trained):
     assert cal["confidence"]["method"] == "platt" and cal["novelty"]["threshold"] == threshold
     assert 0 <= cal["novelty"]["simulation"]["known_kept"] <= 1
     assert n_best == 46 and 0 <= n_unknown < 46
+    # Two views (CMU skeletons have every joint the portable features pose): the stored
+    # rule sums both views' terms, and each clip's decision is its novelty against it.
+    assert cal["novelty"]["rule"].startswith("weighted sum") and len(cal["novelty"]["center"]) >= 6
+    plain = duckdb.connect(str(db), read_only=True)
+    try:
+        reps, disagree = plain.execute(
+            """SELECT any_value(m.representations),
+                      count(*) FILTER (WHERE (p.label = 'unknown') != (p.novelty > m.novelty_threshold))
+               FROM models m JOIN predictions p USING (model) WHERE m.model = 'cmu-model'"""
+        ).fetchall()[0]
+    finally:
+        plain.close()
+    assert "portable+center" in reps and disagree == 0

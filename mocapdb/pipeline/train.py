@@ -21,6 +21,7 @@ import pyarrow as pa
 from mocapdb import artifacts
 from mocapdb.corpus import Corpus
 from mocapdb.errors import ModelError, known_or_hint
+from mocapdb.kernels.portable import JOINTS as PORTABLE_JOINTS
 from mocapdb.models.registry import DEFAULT_METHOD
 from mocapdb.models.registry import method as method_of
 from mocapdb.pipeline.codebooks import parse_representation, store_codebooks
@@ -154,11 +155,14 @@ def _store_encoders(corpus, model, kind, est, ds, random_state, fit_seconds) -> 
 
 
 def _rigged(corpus: Corpus, labels_source: str | None) -> bool:
-    """Whether every skeleton of the training clips has a rig, which the portable
-    features (the improved model's second view) need."""
+    """Whether every skeleton of the training clips has a rig with every joint the portable
+    features (the improved model's second view) pose."""
     ids = [c for c, _ in labelled_clips(corpus, labels_source)]
     layouts = Layouts(corpus)
-    return all(layouts[s].rig is not None for s in set(clip_subjects(corpus, ids).values()))
+    return all(
+        layouts[s].rig is not None and set(PORTABLE_JOINTS) <= {j for j, _ in layouts[s].joint_map}
+        for s in set(clip_subjects(corpus, ids).values())
+    )
 
 
 def base_representation(row: dict) -> str | None:
