@@ -149,10 +149,12 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
     novelty_view_subsample : int, default 8
         ``subsample`` of the second view's codebooks (every 8th frame: its codebooks are a
         third of the fit time they would be on every 4th).
-    string_levels : sequence of int, default (3, 4, 5)
+    string_levels : sequence of int, default (3,)
         Candidate levels of a motion-string term in the two-view rule
         (:mod:`mocapdb.models.string_term`): the level, or no term, whose rule ranks the
         simulated unknowns best (AUROC on the training clips) is kept. ``()``: no term.
+        Among (3, 4, 5) the HDM05 simulations chose 3 in 21 of 22 open-set folds and no
+        term in the other; each candidate costs about 0.5 s of a 190-clip fit.
     trim : sequence of float, default (0.0, 0.2)
         Shares cut off each end of a clip to form the candidate ranges of
         :meth:`predict_open` (``(0.0,)``: the whole clip only).
@@ -224,7 +226,7 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
         trim_gain=4.0,
         novelty_view="portable",
         novelty_view_subsample=8,
-        string_levels=(3, 4, 5),
+        string_levels=(3,),
         random_state=None,
     ):
         self.pose_representation = pose_representation

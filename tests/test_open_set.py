@@ -178,7 +178,7 @@ def test_second_view_joins_the_novelty_and_never_names_a_clip():
     if model.string_level_ is None:
         assert model.open_rule_.center_.shape == (6,) and model.strings_ == []
     else:
-        assert model.string_level_ in (3, 4, 5) and model.open_rule_.center_.shape == (7,)
+        assert model.string_level_ == 3 and model.open_rule_.center_.shape == (7,)
         assert len(model.strings_) == len(BODY_PARTS)  # one stream, one set: 5 parts
         assert model.open_rule_.sim_["auroc"] > plain.open_rule_.sim_["auroc"]
     a = model.predict_open(both)
