@@ -14,8 +14,8 @@ Methods, in one run on the same folds:
 
 - ``default``: the improved model as ``mocapdb train`` fits it (:mod:`mocapdb.models.open_set`:
   novelty from the nearest training clip's Hellinger distance, the SVM margin and the kernel
-  density, of the per-bone view and of the portable one summed; threshold from a
-  leave-one-class-out simulation on the training clips);
+  density, of the per-bone view and of the portable one summed, with a motion-string term;
+  threshold from a leave-one-class-out simulation on the training clips);
 - ``default-one-view``: the same fitted model judged by its per-bone view alone (its rule
   before the second view joined it; labels, trims and fit are the default's, so the row
   costs one more encoding of the test clips and no fit);
