@@ -56,11 +56,11 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import peers  # noqa: E402
 from common import environment  # noqa: E402
+
+import mocapdb  # noqa: E402
 from mocapdb.models.open_set import REPORTED_RATES, auroc  # noqa: E402
 from mocapdb.models.protocols import folds  # noqa: E402
 from mocapdb.models.registry import METHODS, UNKNOWN  # noqa: E402
-
-import mocapdb  # noqa: E402
 from mocapdb.pipeline.dataset import load_dataset  # noqa: E402
 from mocapdb.pipeline.evaluate import check_no_leak, fit_predict_fold  # noqa: E402
 from mocapdb.pipeline.ingest import ingest  # noqa: E402

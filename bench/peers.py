@@ -58,9 +58,9 @@ import time
 import warnings
 
 import numpy as np
-from mocapdb.models.protocols import folds
 
 import mocapdb
+from mocapdb.models.protocols import folds
 from mocapdb.pipeline.dataset import load_dataset
 from mocapdb.pipeline.ingest import ingest
 from mocapdb.pipeline.label_sets import import_labels

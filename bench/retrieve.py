@@ -31,14 +31,14 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import peers  # noqa: E402
 from common import environment  # noqa: E402
+
+import mocapdb  # noqa: E402
 from mocapdb.kernels.similarity import similarity_matrix  # noqa: E402
 from mocapdb.models.clips import (
     BODY_PARTS,  # noqa: E402
     as_clipset,  # noqa: E402
 )
 from mocapdb.models.codebook_encoder import CodebookEncoder, histograms, motion_strings  # noqa: E402
-
-import mocapdb  # noqa: E402
 from mocapdb.pipeline.dataset import load_dataset  # noqa: E402
 from mocapdb.pipeline.ingest import ingest  # noqa: E402
 from mocapdb.pipeline.label_sets import import_labels  # noqa: E402

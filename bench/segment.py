@@ -32,11 +32,11 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 from common import environment  # noqa: E402
+
+import mocapdb  # noqa: E402
 from mocapdb.models import segmentation as seg  # noqa: E402
 from mocapdb.models.ranges import RangeClassifier  # noqa: E402
 from mocapdb.models.registry import METHODS  # noqa: E402
-
-import mocapdb  # noqa: E402
 from mocapdb.pipeline.dataset import frames_dataset, load_dataset  # noqa: E402
 from mocapdb.pipeline.frames import Layouts, load_frames  # noqa: E402
 from mocapdb.pipeline.ingest import ingest  # noqa: E402

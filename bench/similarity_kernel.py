@@ -31,8 +31,9 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 from common import environment  # noqa: E402  (bench/common.py)
-from mocapdb.kernels import similarity as sim  # noqa: E402
 from synthetic import chunk_mosaic  # noqa: E402
+
+from mocapdb.kernels import similarity as sim  # noqa: E402
 
 PAPER_US_PER_PAIR = 500.0
 

@@ -39,8 +39,9 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 from common import environment  # noqa: E402  (bench/common.py)
-from mocapdb.kernels.subclip import SubclipIndex, query_from_frames  # noqa: E402
 from synthetic import chunk_mosaic  # noqa: E402
+
+from mocapdb.kernels.subclip import SubclipIndex, query_from_frames  # noqa: E402
 
 ALPHABET = 8192
 

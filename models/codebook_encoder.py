@@ -20,11 +20,12 @@ import numbers
 from collections.abc import Mapping, Sequence
 
 import numpy as np
-from mocapdb.kernels.tsvq import encode_greedy, fit_tsvq
-from mocapdb.models.clips import BODY_PARTS, FULL_BODY, as_clipset
 from sklearn.base import BaseEstimator
 from sklearn.utils import check_random_state
 from sklearn.utils.validation import check_is_fitted
+
+from mocapdb.kernels.tsvq import encode_greedy, fit_tsvq
+from mocapdb.models.clips import BODY_PARTS, FULL_BODY, as_clipset
 
 __all__ = ["CodebookEncoder", "FrameStack", "histograms", "motion_strings"]
 

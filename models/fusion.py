@@ -17,10 +17,11 @@ decided). Otherwise (2-2, 1-1-1-1) there is a tie and step 2 decides:
 from __future__ import annotations
 
 import numpy as np
-from mocapdb.models.folds import FitLog
 from sklearn.base import BaseEstimator
 from sklearn.svm import SVC
 from sklearn.utils.validation import check_is_fitted
+
+from mocapdb.models.folds import FitLog
 
 __all__ = ["SVMFusion", "hard_vote", "score_fusion", "svm_fusion"]
 

@@ -33,8 +33,8 @@ representation, fitted on the same clips and simulated on the same folds): the p
 view tells squats from deposits and grabs from throws where the per-bone one does not, and
 the sum of both views' terms rejects more unseen classes than either alone (HDM05 open set,
 ``bench/openset.py``), the more so with the order of the codewords, a motion-string term
-(:mod:`mocapdb.models.string_term`). A clip is judged on its most class-like trimmed range, so that its
-label follows the motion filling most of it (:mod:`mocapdb.models.dominant`).
+(:mod:`mocapdb.models.string_term`). A clip is judged on its most class-like trimmed range,
+so that its label follows the motion filling most of it (:mod:`mocapdb.models.dominant`).
 """
 
 from __future__ import annotations

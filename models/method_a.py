@@ -13,10 +13,11 @@ is not symmetric when two strings end alike).
 from __future__ import annotations
 
 import numpy as np
-from mocapdb.kernels.similarity import similarity_matrix
-from mocapdb.models.folds import FitLog
 from sklearn.base import BaseEstimator, ClassifierMixin
 from sklearn.utils.validation import check_is_fitted
+
+from mocapdb.kernels.similarity import similarity_matrix
+from mocapdb.models.folds import FitLog
 
 __all__ = ["MotionStringClassifier", "class_means", "normalise_rows", "vote_scores"]
 

@@ -27,6 +27,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from sklearn.base import BaseEstimator, ClassifierMixin, clone
+from sklearn.utils import check_random_state
+from sklearn.utils.validation import check_is_fitted
+
 from mocapdb.kernels.similarity import similarity_matrix
 from mocapdb.models.clips import BODY_PARTS, FULL_BODY, as_clipset
 from mocapdb.models.codebook_encoder import CodebookEncoder, histograms, motion_strings
@@ -34,9 +38,6 @@ from mocapdb.models.folds import FitLog, inner_folds
 from mocapdb.models.fusion import SVMFusion, score_fusion, svm_fusion
 from mocapdb.models.method_a import class_means, normalise_rows, vote_scores
 from mocapdb.models.method_b import PoseHistogramSVM
-from sklearn.base import BaseEstimator, ClassifierMixin, clone
-from sklearn.utils import check_random_state
-from sklearn.utils.validation import check_is_fitted
 
 __all__ = ["PaperSuite", "SuiteOutput"]
 

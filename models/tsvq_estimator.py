@@ -9,10 +9,11 @@ from __future__ import annotations
 import numbers
 
 import numpy as np
-from mocapdb.kernels.tsvq import encode_full, encode_greedy, fit_tsvq, quantization_error
 from sklearn.base import BaseEstimator, ClassNamePrefixFeaturesOutMixin, TransformerMixin
 from sklearn.utils import check_random_state
 from sklearn.utils.validation import check_is_fitted, validate_data
+
+from mocapdb.kernels.tsvq import encode_full, encode_greedy, fit_tsvq, quantization_error
 
 _ENCODINGS = ("greedy", "full")
 
