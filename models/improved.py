@@ -512,8 +512,15 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
         sim = simulate_open_set(K, R @ R.T, yi, folds, self.svm_.C_, affinities)
         log.add("open-set simulation", ids)
         if len(sim.oof_margin):
+            # Wrong answers teach the map its slope: a model right on every held-out training
+            # clip (the job's, on HDM05) would otherwise give every clip one confidence. The
+            # simulation's clips of a held-out class are wrong by construction, as a clip of
+            # a motion the model never learnt is.
             self.calibrator_ = ConfidenceCalibrator(self.calibration)
-            self.calibrator_.fit(sim.oof_margin, sim.oof_correct)
+            self.calibrator_.fit(
+                np.concatenate([sim.oof_margin, sim.margin]),
+                np.concatenate([sim.oof_correct, sim.correct]),
+            )
         if len(sim.distance) and not sim.unknown.all():
             self.novelty_ = NoveltyRule(self.reject_rate, self.novelty_weights).fit(
                 sim.distance, sim.margin, sim.density, sim.unknown

@@ -138,6 +138,7 @@ class Simulation:
     margin: np.ndarray  # (m,) weakest margin of the predicted class
     density: np.ndarray  # (m,) log mean kernel value to the predicted class
     unknown: np.ndarray  # (m,) bool: the clip is of the held-out class
+    correct: np.ndarray  # (m,) bool: the clip's label was right (never for an unknown one)
     held: np.ndarray  # (m,) int: the row's clip (index into the training clips)
     nearest: np.ndarray  # (m, n_affinities) 1 - the largest of each further affinity
     oof_margin: np.ndarray  # (n_held,) with every class trained: for calibration
@@ -162,7 +163,7 @@ def simulate_open_set(K, A, y, folds, C: float, affinities=()) -> Simulation:
         gives a column of ``nearest``, as ``A`` gives ``distance``.
     """
     y = np.asarray(y)
-    dist, marg, dens, unk, held, near, oof_m, oof_c = [], [], [], [], [], [], [], []
+    dist, marg, dens, unk, right, held, near, oof_m, oof_c = ([] for _ in range(9))
     for tr, ho in folds:
         classes = np.unique(y[tr])
         if len(classes) < 2:
@@ -180,6 +181,7 @@ def simulate_open_set(K, A, y, folds, C: float, affinities=()) -> Simulation:
             marg.append(M[np.arange(len(ho)), pred])
             dens.append(class_density(K[np.ix_(ho, keep)], y[keep], rest[pred]))
             unk.append(y[ho] == h)
+            right.append(rest[pred] == y[ho])
             held.append(ho)
             near.append(
                 np.column_stack(
@@ -200,6 +202,7 @@ def simulate_open_set(K, A, y, folds, C: float, affinities=()) -> Simulation:
         cat(marg),
         cat(dens),
         cat(unk, bool),
+        cat(right, bool),
         cat(held, np.int64),
         np.vstack(near) if near else np.zeros((0, len(affinities))),
         cat(oof_m),
