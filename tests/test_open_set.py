@@ -286,6 +286,11 @@ def test_real_unknown_class_is_rejected_and_known_clips_are_kept(hdm05_open):
     assert np.mean(a.best_labels[~unknown] == test.labels[~unknown]) >= 0.97
     right = a.best_labels[~unknown] == test.labels[~unknown]
     assert expected_calibration_error(a.confidence[~unknown], right) < 0.1
+    # The map has a slope even when the model was right on every held-out training clip
+    # (it learns from the simulation's clips of held-out classes too): confidences differ
+    # from clip to clip, and the unseen class's are lower.
+    assert len(np.unique(np.round(a.confidence, 6))) > 20
+    assert np.median(a.confidence[unknown]) < np.median(a.confidence[~unknown])
 
 
 def test_whole_clip_label_follows_the_dominant_motion(hdm05_open):
