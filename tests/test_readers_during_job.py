@@ -172,13 +172,14 @@ def test_training_reads_its_clips_and_writes_its_file_with_the_database_closed(
     from conftest import copy_db
 
     from mocapdb import artifacts
-    from mocapdb.pipeline import dataset, frames
+    from mocapdb.pipeline import frames
     from mocapdb.pipeline.codebooks import FitParams, fit_codebooks
     from mocapdb.pipeline.label_sets import import_labels
     from mocapdb.pipeline.train import train_model
 
     db = copy_db(real_db, tmp_path)
     opened: list[tuple[str, bool]] = []
+    step = ["labels"]  # what runs now: the training clips' reads are told apart by it
 
     def could_open(what):
         try:
@@ -194,18 +195,24 @@ def test_training_reads_its_clips_and_writes_its_file_with_the_database_closed(
 
         return call
 
-    monkeypatch.setattr(dataset, "read_frames", probed("dataset", dataset.read_frames))
-    monkeypatch.setattr(frames, "read_frames", probed("codebook", frames.read_frames))
+    def read_frames(*args, **kwargs):
+        could_open(f"{step[0]}: frames")
+        return real_read_frames(*args, **kwargs)
+
+    real_read_frames = frames.read_frames
+    monkeypatch.setattr(frames, "read_frames", read_frames)
     monkeypatch.setattr(artifacts, "save", probed("model file", artifacts.save))
     con = mocapdb.connect(db)
     try:
         import_labels(con, data_dir / "cmu" / "labels.csv", label_column="category", source="cmu")
+        step[0] = "train"
         train_model(con, "m", labels_source="cmu")
+        step[0] = "codebook"
         cmu = [
             r[0] for r in con.execute("SELECT clip_id FROM clips WHERE corpus = 'cmu'").fetchall()
         ]
         fit_codebooks(con, "cb", FitParams(parts=("full",), depth=4, n_iter=2), clip_ids=cmu)
     finally:
         con.close()
-    assert {what for what, _ in opened} == {"dataset", "codebook", "model file"}
+    assert {what for what, _ in opened} == {"train: frames", "codebook: frames", "model file"}
     assert all(ok for _, ok in opened), opened

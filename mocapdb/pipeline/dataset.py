@@ -9,7 +9,7 @@ import numpy as np
 from mocapdb.corpus import Corpus
 from mocapdb.errors import MocapdbError
 from mocapdb.kernels.features import Representation, features_each
-from mocapdb.pipeline.frames import Layouts, clip_subjects, frame_files, read_frames
+from mocapdb.pipeline.frames import clip_subjects, iter_clip_frames
 
 
 @dataclass
@@ -76,24 +76,16 @@ def load_dataset(
         rows = [(c, "") for c in clip_ids]
     ids = [r[0] for r in rows]
     subjects = clip_subjects(corpus, ids)
-    files = frame_files(corpus, ids)
-    layouts = Layouts(corpus)
-    layout_of_clip = {c: layouts[subjects[c]] for c in ids}
-    corpus.release()
     reps = [Representation.parse(r) for r in representations]
     feats = {str(r): [] for r in reps}
     parts = {}
     raw = [] if keep_frames else None
-    for i in range(0, len(ids), 64):
-        chunk = ids[i : i + 64]
-        frames = read_frames({c: files[c] for c in chunk})
-        for clip_id in chunk:
-            each = features_each(frames[clip_id], layout_of_clip[clip_id], reps)
-            for r, (X, p) in zip(reps, each, strict=True):
-                feats[str(r)].append(X)
-                parts.setdefault(str(r), p)
-            if raw is not None:
-                raw.append(frames[clip_id])
+    for _, frames, layout in iter_clip_frames(corpus, ids, subjects):
+        for r, (X, p) in zip(reps, features_each(frames, layout, reps), strict=True):
+            feats[str(r)].append(X)
+            parts.setdefault(str(r), p)
+        if raw is not None:
+            raw.append(frames)
     return Dataset(
         np.array(ids),
         np.array([subjects[c] for c in ids]),

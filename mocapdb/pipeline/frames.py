@@ -216,10 +216,18 @@ class Layouts(dict):
 
 def iter_clip_features(corpus: Corpus, clip_ids, rep, batch: int = 64):
     """Yield (clip_id, X (n_frames, n_features) float32, parts of columns) per clip, reading
-    ``batch`` clips' frames at a time (bounds memory, not speed). What it needs of the
-    database is read first; then the database is released: the rest reads Parquet files."""
+    ``batch`` clips' frames at a time (bounds memory, not speed); the database is released
+    before the Parquet files are read (see :func:`iter_clip_frames`)."""
     subjects = clip_subjects(corpus, clip_ids)
-    ids = list(subjects)
+    for clip_id, frames, layout in iter_clip_frames(corpus, list(subjects), subjects, batch):
+        X, parts = features(frames, layout, rep)
+        yield clip_id, X, parts
+
+
+def iter_clip_frames(corpus: Corpus, ids: list[str], subjects: dict, batch: int = 64):
+    """Yield (clip_id, raw frames, layout) per clip of ``ids`` (``subjects``: clip ->
+    subject), ``batch`` clips' files at a time. What it needs of the database is read
+    first; then the database is released (readers get in): the rest reads Parquet files."""
     files = frame_files(corpus, ids)
     layouts = Layouts(corpus)
     layout_of_clip = {c: layouts[subjects[c]] for c in ids}
@@ -228,5 +236,4 @@ def iter_clip_features(corpus: Corpus, clip_ids, rep, batch: int = 64):
         chunk = ids[i : i + batch]
         frames = read_frames({c: files[c] for c in chunk})
         for clip_id in chunk:
-            X, parts = features(frames[clip_id], layout_of_clip[clip_id], rep)
-            yield clip_id, X, parts
+            yield clip_id, frames[clip_id], layout_of_clip[clip_id]
