@@ -28,18 +28,16 @@ give out-of-fold margins, from which a calibration map turns a margin into the p
 that the label is right (:mod:`mocapdb.models.calibration`), and a leave-one-class-out
 simulation from which a novelty score and its threshold say "unknown" for a clip unlike
 every class (:mod:`mocapdb.models.open_set`). A whole clip's novelty also looks at it
-through a second view (``novelty_view``: codebooks, histograms and an SVM on the portable
-representation, fitted on the same clips and simulated on the same folds): the portable
-view tells squats from deposits and grabs from throws where the per-bone one does not, and
-the sum of both views' terms rejects more unseen classes than either alone (HDM05 open set,
-``bench/openset.py``), the more so with the order of the codewords, a motion-string term
-(:mod:`mocapdb.models.string_term`). A clip is judged on its most class-like trimmed range,
-so that its label follows the motion filling most of it (:mod:`mocapdb.models.dominant`).
+through a second view (``novelty_view``, :mod:`mocapdb.models.two_views`: codebooks,
+histograms and an SVM on the portable representation, fitted on the same clips and
+simulated on the same folds, with a motion-string term, :mod:`mocapdb.models.string_term`).
+A clip is named after its most class-like trimmed range, so that its label follows the
+motion filling most of it (:mod:`mocapdb.models.dominant`), if the second view sees the same
+class in that range. Histogram pyramids: :mod:`mocapdb.models.pyramid`.
 """
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -60,14 +58,13 @@ from mocapdb.models.open_set import (
     DEFAULT_WEIGHTS,
     UNKNOWN,
     NoveltyRule,
-    ViewSumRule,
     class_density,
     nearest_distance,
-    nearest_from_affinity,
     simulate_open_set,
     unit_roots,
 )
-from mocapdb.models.string_term import pack, string_affinity, string_sets, unpack
+from mocapdb.models.pyramid import deep_shares, pyramid
+from mocapdb.models.string_term import string_affinity, string_sets
 from mocapdb.models.svm import (
     KERNELS,
     class_margins,
@@ -78,6 +75,7 @@ from mocapdb.models.svm import (
     kernel_scale,
     select_svm,
 )
+from mocapdb.models.two_views import TwoViews
 
 __all__ = ["Assessment", "ImprovedClassifier"]
 
@@ -96,7 +94,7 @@ class Assessment:
     histograms: np.ndarray  # (n, d) the whole clips' pyramids (what retrieval ranks by)
 
 
-class ImprovedClassifier(ClassifierMixin, BaseEstimator):
+class ImprovedClassifier(TwoViews, ClassifierMixin, BaseEstimator):
     """Pose + velocity codeword-histogram pyramids and a histogram-kernel SVM.
 
     Parameters
@@ -163,7 +161,9 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
         clip's by more than this (the middle of a deposit looks like a squat; a squat framed
         by two jogs looks like one much more than the whole does). 2.0 names 95% of framed
         HDM05 clips right against 87-93% with 4.0, but a plain deposit clip of HDM05's test
-        actors as a squat (cross-subject, 2 seeds in 3).
+        actors as a squat (cross-subject, 2 seeds in 3). With a second view, the range must
+        also be of that class to the view (a deposit's middle is a squat per bone, not to
+        the portable view).
     random_state : None, int or numpy.random.RandomState
 
     Attributes
@@ -292,12 +292,6 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
             raise ValueError(f"'string_levels' must be a sequence of ints >= 1 (got {levels!r})")
         return [tuple(int(L) for L in s) for s in sets]
 
-    def view_representations(self) -> list[str]:
-        """The keys of ``X.features`` the second view reads (none without one)."""
-        if self.novelty_view is None:
-            return []
-        return [f"{self.novelty_view}+center", f"{self.novelty_view}+vel4"]
-
     def _encode(self, X, stack=None, first=None) -> list[dict[str, np.ndarray]]:
         """Every codebook's deepest-level codeword shares per part, (n_clips, 2**depth) each:
         one ``bincount`` over all clips, from which every level is a sum of adjacent bins.
@@ -334,13 +328,6 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
                 codes = {p: [codes[p][i][a:b] for i, a, b in spans] for p in BODY_PARTS}
             ranges.append({p: deep_shares(codes[p], enc.depths_[p]) for p in BODY_PARTS})
         return whole, ranges
-
-    def _hist(self, deep, levels) -> np.ndarray:
-        """The pyramid at ``levels`` of every codebook set and stream, concatenated (the
-        column order of :func:`histograms` per level, level after level, set after set)."""
-        return np.hstack(
-            [coarsen(shares[part], L) for shares in deep for L in levels for part in BODY_PARTS]
-        )
 
     def fit(self, X, y, clip_ids=None, groups=None):
         """Fit codebooks on the training clips, select the level set, kernel, gamma and C by
@@ -406,7 +393,7 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
             def grams():
                 # A generator: one candidate's Gram matrices in memory at a time.
                 for levels, kernel in candidates:
-                    H = self._hist(deep, levels)
+                    H = pyramid(deep, levels)
                     D = distances(H, H, kernel)
                     scale = kernel_scale(D)
                     for g in self.gamma_grid:
@@ -425,7 +412,7 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
             "C": C,
             "cv_accuracy": accuracy,
         }
-        H = self._hist(deep, levels)
+        H = pyramid(deep, levels)
         self.svm_ = PoseHistogramSVM(kernel, C_grid=(C,), gamma_grid=(g,))
         self.svm_.fit(H, yi, ids)
         self.y_fit_ = yi
@@ -447,59 +434,6 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
 
     def _first_depths(self) -> list[dict]:
         return [enc.depths_ for _, enc in self.encoders_[: self._set_size()]]
-
-    def _pick_string_level(self, sim, two, levels, sets) -> None:
-        """The motion-string level (or none) whose two-view rule ranks the simulated
-        unknowns best (training clips only; ties keep the rule with fewer terms); ``two``:
-        the simulation's two-view terms."""
-        best = self.open_rule_
-        for k, L in enumerate(levels):
-            terms = np.column_stack([two, sim.nearest[:, k]])
-            rule = ViewSumRule(self.reject_rate, (*best.weights[:6], 1.0)).fit(terms, sim.unknown)
-            if rule.sim_["auroc"] > best.sim_["auroc"]:
-                best, self.string_level_ = rule, L
-        self.open_rule_ = best
-        if self.string_level_ is not None:
-            self.strings_ = [pack(s) for s in sets[self.string_level_]]
-
-    def _fit_view(self, X, y, groups, folds, sim, seed, log):
-        """The second view on the same clips and inner folds, and the rule that sums both
-        views' terms; returns the simulation's terms (None: one view)."""
-        pose, velocity = self.view_representations()
-        view = ImprovedClassifier(
-            pose_representation=pose,
-            velocity_representation=velocity,
-            depth=self.depth,
-            level_sets=self.level_sets,
-            n_codebooks=self.n_codebooks,
-            subsample=self.novelty_view_subsample,
-            n_iter=self.n_iter,
-            kernels=self.kernels,
-            C_grid=self.C_grid,
-            gamma_grid=self.gamma_grid,
-            n_splits=self.n_splits,
-            calibration=self.calibration,
-            reject_rate=self.reject_rate,
-            trim=(0.0,),
-            novelty_view=None,
-            random_state=seed,
-        )
-        other = view._fit(view._check_params(), X, y, groups, folds)
-        if view.novelty_ is None or not (
-            np.array_equal(other.held, sim.held) and np.array_equal(other.unknown, sim.unknown)
-        ):
-            return None  # cannot happen on the same folds and labels; one view then
-        terms = np.hstack(
-            [
-                NoveltyRule.signed_terms(sim.distance, sim.margin, sim.density),
-                NoveltyRule.signed_terms(other.distance, other.margin, other.density),
-            ]
-        )
-        weights = (*self.novelty_weights, 1.0, 1.0, 1.0)
-        self.view_ = view
-        self.open_rule_ = ViewSumRule(self.reject_rate, weights).fit(terms, sim.unknown)
-        log.extend_from("novelty view ", view.fit_log_)
-        return terms
 
     def _fit_trust(self, H, yi, folds, ids, log, affinities=()):
         """The calibration map and the novelty rule, from the inner folds (training clips
@@ -529,7 +463,7 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
 
     def _histograms(self, X) -> np.ndarray:
         check_is_fitted(self, "svm_")
-        return self._hist(self._encode(as_clipset(X)), self.selected_["levels"])
+        return pyramid(self._encode(as_clipset(X)), self.selected_["levels"])
 
     def range_histograms(self, X, starts, ends) -> np.ndarray:
         """Histograms of frame ranges ``[starts[i], ends[i])`` of the single clip in ``X``,
@@ -559,7 +493,7 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
                 np.cumsum(running, axis=0, out=running)
                 shares[part] = (running[ends] - running[starts]) * inv_length
             deep.append(shares)
-        return self._hist(deep, self.selected_["levels"])
+        return pyramid(deep, self.selected_["levels"])
 
     def range_margins(self, X, starts, ends) -> np.ndarray:
         """Every class's weakest pairwise win on each frame range of the clip in ``X``,
@@ -621,14 +555,6 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
         if rule is None or rule is self.novelty_ or not np.isfinite(rule.threshold_):
             return 0.0
         return rule.threshold_ - self.novelty_.threshold_
-
-    def _view_terms(self, X) -> np.ndarray:
-        """The terms of the clips of ``X`` as this model sees them (the second view's own
-        class, distance, margin and density), shape (n, 3)."""
-        H = self._histograms(X)
-        pred, M, _ = self._class_margins(H)
-        margin = M[np.arange(len(pred)), pred]
-        return NoveltyRule.signed_terms(*self._novelty_terms(H, pred, margin))
 
     def _class_margins(self, H):
         with _internal_arrays():
@@ -695,14 +621,14 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
         first = []
         deep, deep_spans = self._encode_with_spans(X, spans, first)
         levels = self.selected_["levels"]
-        whole = self.assess(histograms=self._hist(deep, levels))
+        whole = self.assess(histograms=pyramid(deep, levels))
         whole.spans[:, 1] = lengths
         # The trims are ranked by the per-bone view, which scores them (the whole clip too).
         key_whole = whole.novelty if self.novelty_ is not None else -whole.margin
         whole = self._both_views(X, whole, first)
         if not spans:
             return whole
-        part = self.assess(histograms=self._hist(deep_spans, levels))
+        part = self.assess(histograms=pyramid(deep_spans, levels))
         owner = np.array([i for i, _, _ in spans])
         key_part = part.novelty if self.novelty_ is not None else -part.margin
         pick = np.full(len(lengths), -1)
@@ -712,6 +638,9 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
             if key_part[j] < best[i]:
                 best[i], pick[i] = key_part[j], j
         take = pick >= 0
+        take[take] = self._view_agrees(
+            X, [spans[j] for j in pick[take]], part.best_labels[pick[take]]
+        )
         out = {f: np.array(getattr(whole, f), copy=True) for f in Assessment.__dataclass_fields__}
         # A trim only ever names the clip; the novelty, and so whether the clip is accepted
         # at all, stays the whole clip's (the middle of an unknown motion can look known).
@@ -723,28 +652,6 @@ class ImprovedClassifier(ClassifierMixin, BaseEstimator):
             -1, 2
         )
         return Assessment(**out)
-
-    def _both_views(self, X, whole: Assessment, first) -> Assessment:
-        """``whole`` with the novelty and decision of both views' rule, where there is a
-        second view and ``X`` holds its features (``first``: the codes of the first
-        codebook set, for the motion-string term)."""
-        view = getattr(self, "view_", None)
-        if view is None or not all(
-            r in X.features for r in (view.pose_representation, view.velocity_representation)
-        ):
-            return whole
-        pred = np.searchsorted(self.classes_, whole.best_labels)
-        first_terms = NoveltyRule.signed_terms(
-            *self._novelty_terms(whole.histograms, pred, whole.margin)
-        )
-        terms = [first_terms, view._view_terms(X)]
-        if getattr(self, "string_level_", None) is not None:
-            queries = string_sets(first, self._first_depths(), self.string_level_)
-            S = string_affinity(queries, [unpack(*s) for s in self.strings_])
-            terms.append(nearest_from_affinity(S, self.y_fit_, pred)[:, None])
-        novelty = self.open_rule_.score(np.hstack(terms))
-        labels = np.where(novelty > self.threshold_, UNKNOWN, whole.best_labels).astype(object)
-        return dataclasses.replace(whole, labels=labels, novelty=novelty)
 
     def predict_scores(self, X) -> tuple[np.ndarray, np.ndarray]:
         """(labels, soft scores) from one encoding pass."""
@@ -760,27 +667,3 @@ def _internal_arrays():
     kernel, 0.45-0.87x the time with them skipped). The user's own inputs are checked before
     (:meth:`ImprovedClassifier._check_params`, the label checks in ``fit``)."""
     return sklearn.config_context(assume_finite=True, skip_parameter_validation=True)
-
-
-def deep_shares(codes, depth: int) -> np.ndarray:
-    """Per-clip shares of each deepest-level codeword, shape (n_clips, 2**depth): row ``i``
-    is :func:`histograms` of clip ``i`` at level ``depth`` (0 for a clip with no frames)."""
-    bins = 2**depth
-    lengths = np.array([len(c) for c in codes], dtype=np.int64)
-    if not len(codes):
-        return np.zeros((0, bins))
-    clip = np.repeat(np.arange(len(codes)), lengths)
-    flat = (
-        np.concatenate([np.asarray(c, dtype=np.int64) for c in codes])
-        if lengths.sum()
-        else (np.zeros(0, dtype=np.int64))
-    )
-    counts = np.bincount(clip * bins + flat, minlength=len(codes) * bins).astype(np.float64)
-    return counts.reshape(len(codes), bins) / np.maximum(lengths, 1)[:, None]
-
-
-def coarsen(shares: np.ndarray, level: int) -> np.ndarray:
-    """Shares at a shallower ``level``: children ``2i, 2i+1`` sum into node ``i`` (the
-    greedy codes' prefix property), shape (n_clips, 2**level)."""
-    n, bins = shares.shape
-    return shares.reshape(n, 2**level, bins // 2**level).sum(axis=2)

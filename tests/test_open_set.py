@@ -19,7 +19,7 @@ from mocapdb.models.calibration import (
     expected_calibration_error,
     reliability,
 )
-from mocapdb.models.clips import BODY_PARTS, ClipSet
+from mocapdb.models.clips import BODY_PARTS, ClipSet, as_clipset
 from mocapdb.models.dominant import slice_clips, trim_ranges
 from mocapdb.models.improved import ImprovedClassifier
 from mocapdb.models.open_set import (
@@ -323,6 +323,43 @@ def test_whole_clip_label_follows_the_dominant_motion(hdm05_open):
     )
     # Named from the whole clip, none of the 16 is a squat (measured); with trims 14 are.
     assert right >= 0.85 and right >= right_whole + 0.5, (right, right_whole, labels)
+
+
+DEPOSIT = "HDM_tr_depositFloorR_031_120"  # its middle 60% looks like a squat (per bone)
+
+
+@pytest.fixture(scope="module")
+def hdm05_without_tr(real_db, data_dir, tmp_path_factory):
+    """The registry's default model (seed 1) trained as leave-one-subject-out trains it for
+    actor tr (every other actor's clips, inner folds by subject), and tr's clips."""
+    db = copy_db(real_db, tmp_path_factory.mktemp("loso_tr"))
+    con = mocapdb.connect(db)
+    import_labels(con, data_dir / "hdm05" / "labels.csv", source="hdm05")
+    model = METHODS["improved"].build(1)
+    ds = load_dataset(con, METHODS["improved"].representations(model), source="hdm05")
+    con.close()
+    train, test = np.flatnonzero(ds.subjects != "tr"), np.flatnonzero(ds.subjects == "tr")
+    model.fit(ds.subset(train), ds.labels[train], groups=ds.subjects[train])
+    return model, ds.subset(test)
+
+
+def test_a_trim_names_a_clip_only_if_the_second_view_sees_its_class(hdm05_without_tr):
+    """The deposit's middle (20% cut off each end) is a squat to the per-bone view, by more
+    than ``trim_gain`` over the whole clip, but a deposit to the portable one: the clip stays a
+    deposit (it was named squat before the second view had a say: LOSO seeds 1 and 2)."""
+    model, test = hdm05_without_tr
+    i = list(test.clip_ids).index(DEPOSIT)
+    clip = test.subset([i])
+    n = len(clip.features[model.pose_representation][0])
+    middle = slice_clips(as_clipset(clip), [(0, round(0.2 * n), n - round(0.2 * n))])
+    per_bone, whole = model.assess(middle), model.assess(clip)
+    assert per_bone.best_labels[0] == "squat1Reps"
+    assert per_bone.novelty[0] < whole.novelty[0] - model.trim_gain  # the trim would win
+    assert model.view_.predict(middle)[0] == "depositFloorR"
+    a = model.predict_open(clip)
+    assert a.best_labels[0] == "depositFloorR" and a.spans[0].tolist() == [0, n]
+    # Every other clip of tr is named as before: right.
+    assert np.all(model.predict_open(test).best_labels == test.labels)
 
 
 @pytest.fixture(scope="module")
