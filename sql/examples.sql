@@ -13,8 +13,8 @@ ORDER BY n_frames DESC, clip_id LIMIT 1) ORDER BY first_frame LIMIT 8;
 -- name: one_clip_neighbours -> arrow
 -- Nearest neighbours of one clip (neighbors table)
 SELECT clip_id, rank, neighbor_id, round(srp, 1) AS srp FROM neighbors
-WHERE codebook_id = $model || ':strings' AND clip_id = (SELECT min(clip_id) FROM clips)
-ORDER BY rank LIMIT 5;
+WHERE codebook_id = $model || ':strings' AND clip_id = (SELECT min(clip_id) FROM neighbors
+WHERE codebook_id = $model || ':strings') ORDER BY rank LIMIT 5;
 
 -- name: clips_like_a_squat -> arrow
 -- Clips like the first squat of actor mm, by the model's clip vectors

@@ -10,6 +10,7 @@ import pytest
 from processes import kill_when, line_starting
 
 import mocapdb
+from mocapdb import sql
 
 
 def job_cmd(data_dir, db):
@@ -101,3 +102,38 @@ def test_second_concurrent_run_exits_at_once(data_dir, tmp_path):
     finally:
         first.kill()
         first.wait()
+
+
+@pytest.mark.slow
+def test_every_example_query_the_job_prints_has_rows(data_dir, tmp_path):
+    """The example queries a run prints after its summary each show rows, also when the
+    corpus holds clips the model skips: a BVH trial of another rig (its id, 01_01.bvh, sorts
+    first) has no motion strings, and the neighbours example used to pick it and print an
+    empty table."""
+    corpus = tmp_path / "corpus"
+    # Links to the files (the scanner does not follow a linked folder): the CMU clips of the
+    # paper's list with their skeletons, three squats of HDM05's actor mm (the clip-vector
+    # example's query) and one BVH trial.
+    links = [("cmu", "amc", "*.amc"), ("cmu", "asf", "*.asf")]
+    links += [("hdm05", "amc", "HDM_mm_squat1Reps_03*.amc"), ("hdm05", "asf", "HDM_mm.asf")]
+    for source, sub, pattern in links:
+        (corpus / source / sub).mkdir(parents=True, exist_ok=True)
+        for f in sorted((data_dir / source / sub).glob(pattern)):
+            (corpus / source / sub / f.name).symlink_to(f)
+    (corpus / "bvh").mkdir()
+    (corpus / "bvh" / "01_01.bvh").symlink_to(data_dir / "bvh" / "cmu-iclone" / "01_01.bvh")
+    db = tmp_path / "mocap.duckdb"
+    cmd = job_cmd(data_dir, db)
+    cmd[cmd.index(str(data_dir / "cmu"))] = str(corpus)
+    run = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr
+    con = mocapdb.connect(db, read_only=True)
+    try:
+        assert con.execute("SELECT min(clip_id) FROM clips").fetchall() == [("01_01.bvh",)]
+        for name, st in sql.load("examples.sql").items():
+            rows = st.run(con.con, {"model": "cmu"}).num_rows
+            # Other clips like a part of the longest one: none in this small corpus (on
+            # the README's whole corpus, 5).
+            assert rows or name == "where_a_motion_occurs", name
+    finally:
+        con.close()
