@@ -55,8 +55,14 @@ __all__ = [
 # be small and representable.
 _SPLIT_FACTOR = 1e-2
 _SPLIT_FLOOR = 1e-6
-# Rows per block in the fit's side decisions and the quantization error.
+# Rows per block in the quantization error.
 _GREEDY_ROWS = 16384
+# In the fit's side decisions, a level whose nodes hold at least this many rows on average
+# broadcasts each node's plane over its (contiguous) rows instead of gathering a plane row
+# per vector: half the memory traffic, about 1.5-2x faster while nodes are few and large,
+# slower once the per-node calls outnumber the rows (measured on HDM05's part features:
+# 11,185 x 36-63 and 5,593 x 12 float32 rows, levels 0-6).
+_SEGMENT_MIN_ROWS = 1024
 # Rows per block in encode_greedy: the block and its gathered plane rows (2 x 2048 x 59
 # float32, ~1 MB) stay in a core's L2 across all levels; at 16384 rows (~8 MB) they do not,
 # and the descent took 1.2-1.4x as long (bench/encode.py, "kernel block rows"). It is also the
@@ -490,11 +496,13 @@ def _grow_level(Xc, XT, node, parent, cnt, S, Q, root, rng, n_iter, tol):
 
     # Running statistics of the 2i+1 children; every vector starts on the 2i side.
     bit = np.zeros(len(node), dtype=np.int64)
+    # Large nodes: their planes broadcast over their rows (see _SEGMENT_MIN_ROWS).
+    bounds = np.searchsorted(node, np.arange(K + 1)) if K * _SEGMENT_MIN_ROWS <= len(node) else None
     n1, S1, Q1 = np.zeros(K, dtype=np.int64), np.zeros((K, d)), np.zeros((K, d))
     total_sq, sse_prev = Q.sum(), np.inf
     for it in range(n_iter):
         w, t = _planes(children.reshape(2 * K, d), root)
-        moved = _move(bit, _greater_side(Xc, node, w, t), node, XT, n1, S1, Q1)
+        moved = _move(bit, _sides(Xc, node, bounds, w, t), node, XT, n1, S1, Q1)
         if it and not moved:
             break
         n0, S0 = cnt - n1, S - S1
@@ -518,7 +526,7 @@ def _grow_level(Xc, XT, node, parent, cnt, S, Q, root, rng, n_iter, tol):
 
     children = children.reshape(2 * K, d).astype(np.float32)
     w, t = _planes(children, root)
-    _move(bit, _greater_side(Xc, node, w, t), node, XT, n1, S1, Q1)
+    _move(bit, _sides(Xc, node, bounds, w, t), node, XT, n1, S1, Q1)
 
     def interleave(a, b):
         return np.stack([a, b], axis=1).reshape((2 * K,) + a.shape[1:])
@@ -536,11 +544,16 @@ def _move(bit, new_bit, node, XT, n1, S1, Q1) -> int:
     # +1 for a vector that joined its node's 2i+1 child, -1 for one that left it.
     sign = (new_bit[idx] - bit[idx]).astype(np.float64)
     vectors = np.take(XT, idx, axis=1)
-    signed = vectors * sign
+    squares = vectors * vectors
+    # A level's first pass moves about half the vectors, all to the 2i+1 side: no sign to
+    # apply. Otherwise in place; x * x * s and (x * s) * x are the same numbers (s = +-1).
+    if sign.min() < 0:
+        vectors *= sign
+        squares *= sign
     first = np.flatnonzero(np.concatenate(([True], nd[1:] != nd[:-1])))
     heads = nd[first]
-    S1[heads] += np.add.reduceat(signed, first, axis=1).T
-    Q1[heads] += np.add.reduceat(signed * vectors, first, axis=1).T
+    S1[heads] += np.add.reduceat(vectors, first, axis=1).T
+    Q1[heads] += np.add.reduceat(squares, first, axis=1).T
     n1 += np.bincount(nd, weights=sign, minlength=len(n1)).round().astype(np.int64)
     bit[idx] = new_bit[idx]
     return len(idx)
@@ -582,10 +595,34 @@ def _greater_side(xc: np.ndarray, node: np.ndarray, w: np.ndarray, t: np.ndarray
     ``2i``, so a node with two identical children sends all its vectors to ``2i``.
     """
     out = np.empty(len(xc), dtype=np.int64)
-    for s in range(0, len(xc), _GREEDY_ROWS):
-        nd = node[s : s + _GREEDY_ROWS]
-        dots = np.einsum("ij,ij->i", xc[s : s + _GREEDY_ROWS], np.take(w, nd, axis=0))
-        out[s : s + _GREEDY_ROWS] = dots > np.take(t, nd)
+    # Blocks of the descent's size: a block and its gathered plane rows stay in L2 (16384-row
+    # blocks took 1.2-1.3x as long).
+    for s in range(0, len(xc), _DESCENT_ROWS):
+        nd = node[s : s + _DESCENT_ROWS]
+        dots = np.einsum("ij,ij->i", xc[s : s + _DESCENT_ROWS], np.take(w, nd, axis=0))
+        out[s : s + _DESCENT_ROWS] = dots > np.take(t, nd)
+    return out
+
+
+def _sides(xc, node, bounds, w, t) -> np.ndarray:
+    """The side of every row: by node (``bounds``, rows sorted by node) or gathered (None)."""
+    return (
+        _greater_side(xc, node, w, t) if bounds is None else _greater_side_by_node(xc, bounds, w, t)
+    )
+
+
+def _greater_side_by_node(xc, bounds, w, t) -> np.ndarray:
+    """:func:`_greater_side` for rows sorted by node, node ``k`` holding rows
+    ``bounds[k]:bounds[k + 1]``: each node's plane broadcast over its rows, not gathered per
+    row. The same einsum inner loop and sum (as encode_greedy's first level), so the same
+    sides bit for bit (tests compare)."""
+    out = np.empty(len(xc), dtype=np.int64)
+    dots = np.empty(len(xc), dtype=np.float32)
+    for k in np.flatnonzero(np.diff(bounds)):
+        a, b = bounds[k], bounds[k + 1]
+        plane = np.broadcast_to(w[k], (b - a, xc.shape[1]))
+        np.einsum("ij,ij->i", xc[a:b], plane, out=dots[a:b])
+        np.greater(dots[a:b], t[k], out=out[a:b], casting="unsafe")
     return out
 
 

@@ -237,6 +237,34 @@ def test_greedy_descent_blocks_keep_the_fits_decisions(n):
     assert np.array_equal(np.bincount(code, minlength=2**7), tree.counts[7])
 
 
+@pytest.mark.parametrize("K", [1, 2, 5, 16])
+def test_sides_by_node_are_the_gathered_sides_bit_for_bit(K):
+    # The fit decides large nodes' sides with each plane broadcast over the node's rows
+    # (_greater_side_by_node), small ones with a plane row gathered per row (_greater_side,
+    # what encode_greedy computes): the two must agree exactly, ties (rows on the plane, a
+    # node with two equal children) and empty nodes included.
+    from mocapdb.kernels.tsvq import _greater_side, _greater_side_by_node
+
+    rng = np.random.default_rng(K)
+    n, d = 3000, 37
+    xc = rng.normal(size=(n, d)).astype(np.float32) * rng.uniform(0.01, 100, size=d).astype(
+        np.float32
+    )
+    node = np.sort(rng.integers(0, K, n))
+    if K > 2:
+        node[node == K - 1] = K - 2  # the last node empty
+    w = rng.normal(size=(K, d)).astype(np.float32)
+    t = rng.normal(size=K).astype(np.float32)
+    w[0], t[0] = 0.0, 0.0  # two equal children: every dot is 0, a tie to 2i
+    if K > 1:  # node 1's plane through one of its rows
+        row = np.flatnonzero(node == 1)[0]
+        t[1] = np.einsum("ij,ij->i", xc[row : row + 1], w[1:2])[0]
+    bounds = np.searchsorted(node, np.arange(K + 1))
+    by_node = _greater_side_by_node(xc, bounds, w, t)
+    assert np.array_equal(by_node, _greater_side(xc, node, w, t))
+    assert not by_node[node == 0].any()
+
+
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
