@@ -624,7 +624,7 @@ def features_each(
 
 def _features(F, layout: SkeletonLayout, rep: Representation, dtype, memo: dict | None):
     if rep.angles == "portable":
-        return _portable(F, layout, rep, dtype)
+        return _portable(F, layout, rep, dtype, memo)
     blocks, parts = [], []
     for b, names in _columns(layout, rep):
         if b.C is None and rep.velocity:
@@ -647,10 +647,16 @@ def _features(F, layout: SkeletonLayout, rep: Representation, dtype, memo: dict 
     return X.astype(dtype, copy=False), np.array(parts, dtype=str)
 
 
-def _portable(F: np.ndarray, layout: SkeletonLayout, rep: Representation, dtype):
+def _portable(F: np.ndarray, layout: SkeletonLayout, rep: Representation, dtype, memo):
     if layout.rig is None:
         raise ValueError("the portable representation needs the skeleton's rig in the layout")
-    positions, _ = forward_kinematics(layout.rig, F[:, layout.rig_columns])
+    # The joint positions once per clip: forward kinematics is most of a portable
+    # representation's cost, and a model reads two (pose and velocity).
+    positions = None if memo is None else memo.get(("positions",))
+    if positions is None:
+        positions, _ = forward_kinematics(layout.rig, F[:, layout.rig_columns])
+        if memo is not None:
+            memo[("positions",)] = positions
     return portable_features(
         positions,
         dict(layout.joint_map),

@@ -11,7 +11,9 @@ import pytest
 
 from mocapdb.ingest.amc import read_amc
 from mocapdb.ingest.asf import read_asf
+from mocapdb.kernels import features as features_module
 from mocapdb.kernels.features import ANGLES, ROOTS, SkeletonLayout, features, features_each
+from mocapdb.pipeline.rigs import rig_of_skeleton, with_rig
 
 CLIPS = {"hdm05": ("HDM_mm.asf", "HDM_mm_squat1Reps_037_120.amc"), "cmu": ("02.asf", "02_01.amc")}
 
@@ -21,7 +23,8 @@ def clip(request, data_dir):
     asf, amc = CLIPS[request.param]
     sk = read_asf(data_dir / request.param / "asf" / asf)
     m = read_amc(data_dir / request.param / "amc" / amc, sk)
-    return m.values, SkeletonLayout.from_skeleton(sk, m.bone_order)
+    layout = SkeletonLayout.from_skeleton(sk, m.bone_order)
+    return m.values, with_rig(layout, rig_of_skeleton(sk, m.bone_order))
 
 
 PAIRS = [
@@ -49,4 +52,21 @@ def test_unrelated_and_repeated_representations_too(clip):
     for rep, (X, parts) in zip(reps, features_each(frames, layout, reps), strict=True):
         want, want_parts = features(frames, layout, rep)
         np.testing.assert_array_equal(X, want)
+        np.testing.assert_array_equal(parts, want_parts)
+
+
+def test_the_default_models_representations_share_one_forward_kinematics(clip, monkeypatch):
+    """What the default model reads (per-bone pose and velocity, portable pose and
+    velocity): the same arrays as one features() call each, with the joint positions of
+    the clip computed once."""
+    frames, layout = clip
+    reps = ["rotmat+heading+center", "rotmat+heading+vel4", "portable+center", "portable+vel4"]
+    want = [features(frames, layout, rep) for rep in reps]
+    calls = []
+    fk = features_module.forward_kinematics
+    monkeypatch.setattr(features_module, "forward_kinematics", lambda *a: calls.append(1) or fk(*a))
+    got = features_each(frames, layout, reps)
+    assert len(calls) == 1
+    for (X, parts), (want_X, want_parts) in zip(got, want, strict=True):
+        np.testing.assert_array_equal(X, want_X)
         np.testing.assert_array_equal(parts, want_parts)
