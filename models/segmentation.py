@@ -125,7 +125,11 @@ def segment_frames(est, method: str, ranger, frames, layout, fps: float) -> list
     kind = METHODS[method]
     n = len(frames)
     use_model = est is not None and kind.has_margins and list(est.classes_) == list(ranger.classes_)
-    model_reps = kind.representations(est) if use_model else []
+    # A model's second view (its portable features) judges whole clips only: segments are
+    # decided by the per-bone model, so its features are not computed here (they were:
+    # forward kinematics of every long clip, for nothing).
+    view = set(getattr(est, "view_representations", list)()) if use_model else set()
+    model_reps = [r for r in kind.representations(est) if r not in view] if use_model else []
     # Each uncentred representation once: the range classifier's are those the model's
     # centred ones are centred from, so one pass over the frames serves both.
     names = {uncentred_name(r) for r in [*representations_of(ranger), *model_reps]}
