@@ -12,12 +12,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import pyarrow.parquet as pq
 
 from mocapdb.kernels.features import Representation, SkeletonLayout, features
 from mocapdb.kernels.runs import motion_string
 from mocapdb.kernels.tsvq import encode_greedy
 from mocapdb.pipeline.codebooks import part_columns
+from mocapdb.pipeline.frames import read_pose_file
 from mocapdb.pipeline.tree_files import load_trees
 
 
@@ -53,8 +53,7 @@ def encode_task(task: EncodeTask) -> Encoded:
     """Codes and motion strings of one clip (a pure function of its task; runs in any
     worker)."""
     trees = load_trees(*task.trees)
-    pose = pq.read_table(task.frames_path, columns=["pose"]).column("pose").combine_chunks()
-    frames = pose.flatten().to_numpy(zero_copy_only=False).reshape(len(pose), -1)
+    frames = read_pose_file(task.frames_path)
     X, col_parts = features(frames, task.layout, Representation.parse(task.representation))
     codes = {}
     for p in task.parts:

@@ -166,12 +166,19 @@ def read_frames(files: dict[str, Path]) -> dict[str, np.ndarray]:
         if not path.is_file():
             missing.append(clip_id)
             continue
-        pose = pq.read_table(path, columns=["pose"]).column("pose").combine_chunks()
-        flat = pose.flatten().to_numpy(zero_copy_only=False)
-        out[clip_id] = flat.reshape(len(pose), -1).astype(np.float64, copy=False)
+        out[clip_id] = read_pose_file(path)
     if missing:
         raise _no_frames(missing)
     return out
+
+
+def read_pose_file(path) -> np.ndarray:
+    """One clip's frames file as its pose matrix (n_frames, n_columns) float64: the
+    ``pose`` list column flattened in one piece, no Python object per value (what every
+    worker task and :func:`read_frames` read)."""
+    pose = pq.read_table(path, columns=["pose"]).column("pose").combine_chunks()
+    flat = pose.flatten().to_numpy(zero_copy_only=False)
+    return flat.reshape(len(pose), -1).astype(np.float64, copy=False)
 
 
 def _no_frames(missing) -> MocapdbError:

@@ -15,7 +15,6 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.parquet as pq
 
 from mocapdb import artifacts
 from mocapdb.corpus import Corpus
@@ -24,7 +23,7 @@ from mocapdb.kernels.features import Representation, SkeletonLayout, features_ea
 from mocapdb.models.registry import method as method_of
 from mocapdb.pipeline.dataset import Dataset
 from mocapdb.pipeline.executors import Executor
-from mocapdb.pipeline.frames import Layouts, all_clips, clip_subjects
+from mocapdb.pipeline.frames import Layouts, all_clips, clip_subjects, read_pose_file
 from mocapdb.pipeline.train import model_row
 
 # Clips per task: a fixed size whatever the executor, so every executor predicts the same
@@ -61,8 +60,7 @@ def label_task(task: LabelTask) -> tuple[pa.Table, pa.Table, list[str]]:
     feats = {str(r): [] for r in reps}
     parts = {}
     for path, layout in zip(task.frames_paths, task.layouts, strict=True):
-        pose = pq.read_table(path, columns=["pose"]).column("pose").combine_chunks()
-        frames = pose.flatten().to_numpy(zero_copy_only=False).reshape(len(pose), -1)
+        frames = read_pose_file(path)
         for r, (X, p) in zip(reps, features_each(frames, layout, reps), strict=True):
             feats[str(r)].append(X)
             parts.setdefault(str(r), p)

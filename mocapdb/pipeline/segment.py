@@ -14,7 +14,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pyarrow as pa
-import pyarrow.parquet as pq
 
 from mocapdb import artifacts
 from mocapdb.corpus import Corpus
@@ -22,7 +21,7 @@ from mocapdb.errors import ModelError
 from mocapdb.kernels.features import SkeletonLayout
 from mocapdb.models.segmentation import Segment, ranges_model, segment_frames
 from mocapdb.pipeline.executors import Executor
-from mocapdb.pipeline.frames import Layouts, clip_subjects
+from mocapdb.pipeline.frames import Layouts, clip_subjects, read_pose_file
 from mocapdb.pipeline.train import (
     base_representation,
     clips_of_other_rigs,
@@ -64,8 +63,7 @@ def segment_task(task: SegmentTask) -> list[Segment]:
     """Segment one clip (a pure function of its task; runs in any worker)."""
     est = _artefact(task.models_dir, *task.model)
     ranger = _artefact(task.models_dir, *task.ranger)
-    pose = pq.read_table(task.frames_path, columns=["pose"]).column("pose").combine_chunks()
-    frames = pose.flatten().to_numpy(zero_copy_only=False).reshape(len(pose), -1)
+    frames = read_pose_file(task.frames_path)
     return segment_frames(est, task.method, ranger, frames, task.layout, task.fps)
 
 
