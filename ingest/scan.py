@@ -60,7 +60,12 @@ def clip_id_of(path: Path) -> str:
 
 def format_of(path: Path) -> str | None:
     """'amc' or 'bvh' by the file name, None for anything else."""
-    lower = path.name.lower()
+    return _format_of_name(path.name)
+
+
+def _format_of_name(name: str) -> str | None:
+    """:func:`format_of` of a bare file name (a folder listing's, without a Path each)."""
+    lower = name.lower()
     if lower.endswith(AMC_SUFFIXES):
         return "amc"
     if lower.endswith(BVH_SUFFIXES):
@@ -120,7 +125,7 @@ def _scan_folder(top: Path, out: dict[Path, None], errors: list[ParseError]) -> 
             continue
         for entry in entries:
             rel = (*parts, entry.name)
-            if entry.name.lower().endswith(AMC_SUFFIXES + BVH_SUFFIXES):
+            if _format_of_name(entry.name) is not None:
                 found.append((rel, entry))
             try:
                 is_dir = entry.is_dir(follow_symlinks=False)
