@@ -333,11 +333,8 @@ def hdm05_without_tr(real_db, data_dir, tmp_path_factory):
     """The registry's default model (seed 1) trained as leave-one-subject-out trains it for
     actor tr (every other actor's clips, inner folds by subject), and tr's clips."""
     db = copy_db(real_db, tmp_path_factory.mktemp("loso_tr"))
-    con = mocapdb.connect(db)
-    import_labels(con, data_dir / "hdm05" / "labels.csv", source="hdm05")
     model = METHODS["improved"].build(1)
-    ds = load_dataset(con, METHODS["improved"].representations(model), source="hdm05")
-    con.close()
+    ds = hdm05_dataset(model, db, data_dir)
     train, test = np.flatnonzero(ds.subjects != "tr"), np.flatnonzero(ds.subjects == "tr")
     model.fit(ds.subset(train), ds.labels[train], groups=ds.subjects[train])
     return model, ds.subset(test)
@@ -370,13 +367,19 @@ def hdm05_no_grabs(real_db, data_dir, tmp_path_factory):
     return fit_without(METHODS["improved"].build(0), "grabHighR", db, data_dir)
 
 
-def fit_without(model, held_out, db, data_dir):
-    """``model`` fitted on the HDM05 training actors' clips of every class but ``held_out``
-    (inner folds by subject), and the test actors' clips."""
+def hdm05_dataset(model, db, data_dir):
+    """The labelled HDM05 clips of the database ``db`` with the features ``model`` reads."""
     con = mocapdb.connect(db)
     import_labels(con, data_dir / "hdm05" / "labels.csv", source="hdm05")
     ds = load_dataset(con, METHODS["improved"].representations(model), source="hdm05")
     con.close()
+    return ds
+
+
+def fit_without(model, held_out, db, data_dir):
+    """``model`` fitted on the HDM05 training actors' clips of every class but ``held_out``
+    (inner folds by subject), and the test actors' clips."""
+    ds = hdm05_dataset(model, db, data_dir)
     (fold,) = folds("xsub", ds.labels, ds.subjects)
     train = fold.train[ds.labels[fold.train] != held_out]
     model.fit(ds.subset(train), ds.labels[train], groups=ds.subjects[train])
