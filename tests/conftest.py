@@ -48,6 +48,18 @@ def real_db(tmp_path_factory, data_dir):
     return path
 
 
+@pytest.fixture
+def kinematics_calls(monkeypatch):
+    """A list that grows by one at each forward kinematics call the feature code makes (the
+    portable representation's cost), for tests that count them."""
+    from mocapdb.kernels import features as features_module
+
+    calls = []
+    fk = features_module.forward_kinematics
+    monkeypatch.setattr(features_module, "forward_kinematics", lambda *a: calls.append(1) or fk(*a))
+    return calls
+
+
 def copy_db(src, folder):
     """A writable copy of a database file and its folders (frames, models), as a user would
     copy them: the copy finds its own folders through the paths recorded relative to it."""

@@ -11,7 +11,6 @@ import pytest
 
 from mocapdb.ingest.amc import read_amc
 from mocapdb.ingest.asf import read_asf
-from mocapdb.kernels import features as features_module
 from mocapdb.kernels.features import ANGLES, ROOTS, SkeletonLayout, features, features_each
 from mocapdb.pipeline.rigs import rig_of_skeleton, with_rig
 
@@ -55,18 +54,16 @@ def test_unrelated_and_repeated_representations_too(clip):
         np.testing.assert_array_equal(parts, want_parts)
 
 
-def test_the_default_models_representations_share_one_forward_kinematics(clip, monkeypatch):
+def test_the_default_models_representations_share_one_forward_kinematics(clip, kinematics_calls):
     """What the default model reads (per-bone pose and velocity, portable pose and
     velocity): the same arrays as one features() call each, with the joint positions of
     the clip computed once."""
     frames, layout = clip
     reps = ["rotmat+heading+center", "rotmat+heading+vel4", "portable+center", "portable+vel4"]
     want = [features(frames, layout, rep) for rep in reps]
-    calls = []
-    fk = features_module.forward_kinematics
-    monkeypatch.setattr(features_module, "forward_kinematics", lambda *a: calls.append(1) or fk(*a))
+    kinematics_calls.clear()  # the two portable features() calls above ran it twice
     got = features_each(frames, layout, reps)
-    assert len(calls) == 1
+    assert len(kinematics_calls) == 1
     for (X, parts), (want_X, want_parts) in zip(got, want, strict=True):
         np.testing.assert_array_equal(X, want_X)
         np.testing.assert_array_equal(parts, want_parts)

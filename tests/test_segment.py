@@ -10,7 +10,6 @@ import pytest
 from conftest import copy_db
 
 import mocapdb
-from mocapdb.kernels import features as features_module
 from mocapdb.models import segmentation as seg
 from mocapdb.models.clips import BODY_PARTS, ClipSet
 from mocapdb.models.improved import ImprovedClassifier
@@ -139,7 +138,7 @@ def hdm05(real_db, data_dir, tmp_path_factory):
     con.close()
 
 
-def test_two_stage_segmenter_finds_the_clips_of_a_real_sequence(hdm05, monkeypatch):
+def test_two_stage_segmenter_finds_the_clips_of_a_real_sequence(hdm05, kinematics_calls):
     """Four classes, trained on the training actors; a sequence of three test-actor clips."""
     classes = ["squat1Reps", "jogLeftCircle4StepsRstart", "lieDownFloor", "kickLFront1Reps"]
     est = METHODS["improved"].build(0)
@@ -159,14 +158,10 @@ def test_two_stage_segmenter_finds_the_clips_of_a_real_sequence(hdm05, monkeypat
     frames = load_frames(hdm05, [ds.clip_ids[i] for i in picked])
     raw = np.concatenate([frames[ds.clip_ids[i]] for i in picked])
     truth = np.concatenate([[ds.labels[i]] * len(frames[ds.clip_ids[i]]) for i in picked])
-    fk_calls = []
-    fk = features_module.forward_kinematics
-    monkeypatch.setattr(
-        features_module, "forward_kinematics", lambda *a: fk_calls.append(1) or fk(*a)
-    )
+    kinematics_calls.clear()  # the training clips' portable features above ran it
     segs = seg.segment_frames(est, "improved", ranger, raw, Layouts(hdm05)["mm"], 120.0)
     # The second view's portable features (forward kinematics) are for whole clips only.
-    assert est.view_ is not None and not fk_calls
+    assert est.view_ is not None and not kinematics_calls
     # The segments tile the clip, 1-based and inclusive, and neighbours differ in label.
     assert segs[0].first_frame == 1 and segs[-1].last_frame == len(raw)
     assert all(a.last_frame + 1 == b.first_frame for a, b in itertools.pairwise(segs))
