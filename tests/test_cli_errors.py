@@ -141,7 +141,7 @@ def test_a_query_file_of_another_skeleton_layout(corpus_db):
         ],
     )
     assert r.exit_code == 1 and isinstance(r.exception, SystemExit), repr(r.exception)
-    assert "does not fit codebook 'cb'" in r.stderr, r.stderr
+    assert "codebook 'cb' was trained on other skeletons" in r.stderr, r.stderr
 
 
 def test_a_symlink_loop_argument(corpus_db, tmp_path):

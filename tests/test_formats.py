@@ -138,7 +138,7 @@ def test_a_bvh_query_finds_its_amc_twin(mixed_db):
 
 def test_a_bvh_file_outside_the_corpus_as_a_query(mixed_db, data_dir):
     path = data_dir / "bvh" / "cmu-iclone" / "02_01.bvh"
-    values, layout = read_query_file(path)
+    values, layout, _ = read_query_file(path)
     assert values.shape[1] == len(layout.columns) and layout.rig is not None
     r = CliRunner().invoke(
         main,
@@ -298,6 +298,50 @@ def test_a_portable_model_labels_clips_of_any_rig(mixed_db, data_dir):
         ],
     )
     assert r.exit_code == 1 and "unknown token 'bogus'" in r.stderr
+
+
+def test_a_query_file_has_the_layout_key_of_its_stored_clip(mixed_db):
+    """Read as a query (not ingested), an AMC or BVH file's skeleton gets the pose-layout key
+    its stored clip has in clip_layouts: both rigs of the BVH trials and the ASF skeletons."""
+    con = mocapdb.connect(mixed_db, read_only=True)
+    try:
+        stored = dict(con.q.job.clip_layouts())
+        # One clip of every skeleton (2 BVH hierarchies, the CMU subjects' ASF files).
+        rows = con.execute(
+            "SELECT min(clip_id), min(source_path) FROM clips GROUP BY subject"
+        ).fetchall()
+    finally:
+        con.close()
+    assert len({stored[c] for c, _ in rows}) >= 3
+    for clip_id, path in rows:
+        assert read_query_file(path).layout_key == stored[clip_id], path
+
+
+def test_a_file_of_another_rig_is_refused_by_a_per_bone_codebook(mixed_db, data_dir, tmp_path):
+    """A motion string of a BVH trial of another rig from a codebook fitted on the AMC clips'
+    per-bone angles would mean nothing: refused, naming the file; an AMC file is encoded, and
+    the portable codebook (fitted on both rigs) reads the BVH trial."""
+    from conftest import copy_db
+
+    from mocapdb.errors import ModelError
+    from mocapdb.pipeline.search import string_of_file
+
+    con = mocapdb.connect(copy_db(mixed_db, tmp_path))
+    try:
+        amc = [
+            c for (c,) in con.execute("SELECT clip_id FROM clips WHERE format = 'amc'").fetchall()
+        ]
+        params = FitParams(representation="rotmat", parts=("full",), depth=6, subsample=8)
+        fit_codebooks(con, "bones", params, clip_ids=amc)
+        bvh = data_dir / "bvh" / "cmu-iclone" / "06_12.bvh"
+        with pytest.raises(
+            ModelError, match=r"06_12\.bvh: codebook 'bones' was trained on other skeletons"
+        ):
+            string_of_file(con, "bones", 6, bvh)
+        assert len(string_of_file(con, "bones", 6, data_dir / "cmu" / "amc" / "02_01.amc"))
+        assert len(string_of_file(con, "portable", 6, bvh))
+    finally:
+        con.close()
 
 
 def test_a_per_bone_model_refuses_to_segment_clips_of_another_rig(mixed_db, data_dir, tmp_path):

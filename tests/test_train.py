@@ -226,6 +226,27 @@ def _plant(db, model, file_name, data):
     con.close()
 
 
+def test_a_file_of_another_rig_is_refused_by_a_per_bone_model(trained, data_dir):
+    """A BVH trial of another rig, ranked against a model trained on the AMC clips' per-bone
+    features, got neighbours (affinity 0.88) from numbers that mean nothing; it is refused as
+    label and segment refuse such clips, from the CLI with one error line."""
+    from mocapdb.pipeline.search import similar_by_model
+
+    db, _, _ = trained
+    bvh = data_dir / "bvh" / "cmu-iclone" / "06_12.bvh"
+    con = mocapdb.connect(db)
+    try:
+        with pytest.raises(
+            ModelError, match=r"06_12\.bvh: model 'cmu-model' was trained on other skeletons"
+        ):
+            similar_by_model(con, "cmu-model", bvh)
+    finally:
+        con.close()
+    r = CliRunner().invoke(main, ["similar", str(bvh), "--db", str(db), "--model", "cmu-model"])
+    assert r.exit_code == 1 and "trained on other skeletons" in r.output, r.output
+    assert "Traceback" not in r.output
+
+
 @pytest.mark.parametrize("file_name", ["cmu-model.0123456789abcdef.pkl", "cmu-model.evil.skops"])
 def test_crafted_pickle_with_a_matching_sha256_is_refused_and_runs_no_code(
     trained, tmp_path, data_dir, file_name

@@ -10,6 +10,7 @@ page cache intact, so no fsync is needed for that guarantee (a power cut is anot
 
 from __future__ import annotations
 
+import hashlib
 import os
 from pathlib import Path
 from urllib.parse import quote
@@ -116,7 +117,6 @@ def bvh_skeleton_rows(subject: str, skeleton: BvhSkeleton, sha256: str) -> dict:
     every joint (End Sites too) with its offset and channels, the pose laid out as
     :meth:`BvhSkeleton.stored_layout`, body parts from the canonical joint map."""
     _, layout = skeleton.stored_layout()
-    part = joint_parts(skeleton)
     root = skeleton.joints[0]
     root_dofs = [d for name, d in layout if name == root.name]
     rot_order = "".join(d[1] for d in root_dofs if d.startswith("r")).upper() or "XYZ"
@@ -164,16 +164,30 @@ def bvh_skeleton_rows(subject: str, skeleton: BvhSkeleton, sha256: str) -> dict:
         ],
         "bones": bones,
         "dofs": [
-            {
-                "subject": subject,
-                "ordinal": k,
-                "bone": name,
-                "dof": dof,
-                "part": "translation" if name == root.name and dof.startswith("t") else part[name],
-            }
-            for k, (name, dof) in enumerate(layout, 1)
+            {"subject": subject, "ordinal": k, "bone": name, "dof": dof, "part": part}
+            for k, (name, dof, part) in enumerate(bvh_dof_layout(skeleton), 1)
         ],
     }
+
+
+def bvh_dof_layout(skeleton: BvhSkeleton) -> list[tuple[str, str, str]]:
+    """(joint, dof, part) of every stored value of a BVH pose, as ``skeleton_dofs`` holds
+    them (the counterpart of an ASF skeleton's ``dof_layout``): the root's position channels
+    are the part ``"translation"``."""
+    _, layout = skeleton.stored_layout()
+    part = joint_parts(skeleton)
+    root = skeleton.joints[0].name
+    return [
+        (name, dof, "translation" if name == root and dof.startswith("t") else part[name])
+        for name, dof in layout
+    ]
+
+
+def layout_key(dofs) -> str:
+    """The key ``clip_layouts`` (sql/job.sql) gives a skeleton's (bone, dof, part) columns,
+    for a file that is not stored: the same md5 over the same text."""
+    text = ",".join(f"{bone}:{dof}:{part}" for bone, dof, part in dofs)
+    return hashlib.md5(text.encode()).hexdigest()
 
 
 def joint_parts(skeleton: BvhSkeleton) -> dict[str, str]:

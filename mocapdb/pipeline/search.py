@@ -20,13 +20,14 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import pyarrow as pa
 
 from mocapdb import stored
 from mocapdb.corpus import Corpus
-from mocapdb.errors import MocapdbError
+from mocapdb.errors import MocapdbError, ModelError
 from mocapdb.ingest.amc import read_amc
 from mocapdb.ingest.asf import read_asf
 from mocapdb.ingest.bvh import read_bvh
@@ -37,11 +38,11 @@ from mocapdb.kernels.similarity import similarity_many
 from mocapdb.kernels.subclip import SubclipIndex, query_from_frames
 from mocapdb.kernels.tsvq import encode_greedy
 from mocapdb.models.registry import method as method_of
-from mocapdb.pipeline.clip_store import joint_parts
+from mocapdb.pipeline.clip_store import bvh_dof_layout, layout_key
 from mocapdb.pipeline.codebooks import codebook_set, load_tree, part_columns
 from mocapdb.pipeline.dataset import frames_dataset
 from mocapdb.pipeline.rigs import rig_of_skeleton, with_rig
-from mocapdb.pipeline.train import load_model, model_row
+from mocapdb.pipeline.train import base_representation, layouts_of, load_model, model_row
 
 DEFAULT_LEVEL = 12
 MEASURES = ("srp", "mlm")
@@ -50,9 +51,17 @@ MEASURES = ("srp", "mlm")
 # -- the query ---------------------------------------------------------------------------
 
 
-def read_query_file(amc_path, asf_path=None) -> tuple[np.ndarray, SkeletonLayout]:
-    """(frame values, layout) of an AMC or BVH file outside the corpus (an AMC's skeleton
-    found as the ingest finds it, or ``asf_path``), the values laid out as stored."""
+class QueryFile(NamedTuple):
+    """A motion file outside the corpus, read as the ingest would store it."""
+
+    values: np.ndarray  # (n_frames, n_dofs), laid out as stored
+    layout: SkeletonLayout
+    layout_key: str  # its skeleton's pose layout, keyed as ``clip_layouts`` keys stored ones
+
+
+def read_query_file(amc_path, asf_path=None) -> QueryFile:
+    """An AMC or BVH file outside the corpus (an AMC's skeleton found as the ingest finds
+    it, or ``asf_path``)."""
     amc_path = Path(amc_path)
     if format_of(amc_path) == "bvh":
         return _read_bvh_query(amc_path)
@@ -64,19 +73,21 @@ def read_query_file(amc_path, asf_path=None) -> tuple[np.ndarray, SkeletonLayout
     skeleton = read_asf(asf_path)
     motion = read_amc(amc_path, skeleton)
     layout = SkeletonLayout.from_skeleton(skeleton, motion.bone_order)
-    return motion.values, with_rig(layout, rig_of_skeleton(skeleton, motion.bone_order))
-
-
-def _read_bvh_query(path: Path) -> tuple[np.ndarray, SkeletonLayout]:
-    skeleton, motion = read_bvh(path)
-    perm, stored = skeleton.stored_layout()
-    parts = joint_parts(skeleton)
-    root = skeleton.joints[0].name
-    cols = tuple(
-        ("root" if j == root else j, d, "translation" if j == root and d[0] == "t" else parts[j])
-        for j, d in stored
+    return QueryFile(
+        motion.values,
+        with_rig(layout, rig_of_skeleton(skeleton, motion.bone_order)),
+        layout_key(skeleton.dof_layout(tuple(motion.bone_order))),
     )
-    order = tuple(d for j, d in stored if j == root)
+
+
+def _read_bvh_query(path: Path) -> QueryFile:
+    skeleton, motion = read_bvh(path)
+    perm, _ = skeleton.stored_layout()
+    dofs = bvh_dof_layout(skeleton)
+    root = skeleton.joints[0].name
+    # The feature layout names the root "root", as an ASF does.
+    cols = tuple(("root" if j == root else j, d, p) for j, d, p in dofs)
+    order = tuple(d for j, d, _ in dofs if j == root)
     axes = tuple(
         (j, (0.0, 0.0, 0.0), "XYZ") for j in dict.fromkeys(c[0] for c in cols) if j != "root"
     )
@@ -84,7 +95,18 @@ def _read_bvh_query(path: Path) -> tuple[np.ndarray, SkeletonLayout]:
     rig = rig_of_skeleton(skeleton)
     # The rig reads the file's order; the values are returned in stored order.
     rig = dataclasses.replace(rig, to_rig=np.argsort(perm))
-    return motion.values[:, perm], with_rig(layout, rig)
+    return QueryFile(motion.values[:, perm], with_rig(layout, rig), layout_key(dofs))
+
+
+def _refuse_other_rig(corpus: Corpus, query, query_file: QueryFile, training_clips, what: str):
+    """A per-bone model or codebook reads only the skeletons it was trained on: a file of
+    another rig would be ranked by numbers that mean nothing (as the job skips such clips)."""
+    if query_file.layout_key not in layouts_of(corpus, training_clips):
+        raise ModelError(
+            f"{query}: {what} was trained on other skeletons than this file's: its per-bone "
+            "features cannot read it (rank with a model trained with --representation "
+            "portable, or its ':strings' codebook)"
+        )
 
 
 def is_file_query(query) -> bool:
@@ -97,11 +119,14 @@ def _not_found(query) -> MocapdbError:
 
 def string_of_file(corpus: Corpus, codebook_id: str, level: int, amc_path, asf_path=None):
     """The motion string of an AMC file outside the corpus, with a stored codebook."""
-    values, layout = read_query_file(amc_path, asf_path)
+    query = read_query_file(amc_path, asf_path)
     cb = codebook_set(corpus, codebook_id)
+    if not cb["representation"].startswith("portable"):
+        _refuse_other_rig(corpus, amc_path, query, cb["clips"], f"codebook {codebook_id!r}")
     tree = load_tree(corpus, codebook_id, "full")
     try:
-        X, parts = features(values, layout, Representation.parse(cb["representation"]))
+        rep = Representation.parse(cb["representation"])
+        X, parts = features(query.values, query.layout, rep)
         X = X[:, part_columns(parts, "full")]
         if X.shape[1] != tree.dim:
             raise ValueError(f"{X.shape[1]} feature columns, the codebook encodes {tree.dim}")
@@ -281,8 +306,10 @@ def similar_by_model(corpus: Corpus, model: str, query, *, k: int = 10, asf=None
     if query in ids:
         q, skip = vectors[ids.index(query)], query
     elif is_file_query(query):
-        values, layout = read_query_file(query, asf)
-        one = frames_dataset([values], layout, row["representations"], ["query"])
+        qf = read_query_file(query, asf)
+        if base_representation(row) != "portable":
+            _refuse_other_rig(corpus, query, qf, row["training_clips"], f"model {model!r}")
+        one = frames_dataset([qf.values], qf.layout, row["representations"], ["query"])
         _, est = load_model(corpus, model)
         try:
             q, skip = kind.vectors(est, one)[0].astype(np.float32), None

@@ -181,9 +181,15 @@ def clips_of_other_rigs(corpus: Corpus, model: str, clip_ids=None) -> list[str]:
     if base_representation(model_row(corpus, model)) == "portable":
         return []
     layout = dict(corpus.q.job.clip_layouts())
-    trained = {layout[c] for c in corpus.q.job.training_clips(model=model) if c in layout}
+    trained = layouts_of(corpus, corpus.q.job.training_clips(model=model), layout)
     wanted = layout if clip_ids is None else set(clip_ids)
     return sorted(c for c in wanted if c in layout and layout[c] not in trained)
+
+
+def layouts_of(corpus: Corpus, clip_ids, layout: dict | None = None) -> set[str]:
+    """The pose layouts (``clip_layouts`` keys) of the skeletons of ``clip_ids``."""
+    layout = dict(corpus.q.job.clip_layouts()) if layout is None else layout
+    return {layout[c] for c in clip_ids if c in layout}
 
 
 def model_row(corpus: Corpus, model: str) -> dict:
