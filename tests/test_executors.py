@@ -70,7 +70,6 @@ def test_a_real_dask_scheduler_and_two_workers(cmu_db, serial, tmp_path):
         assert segments_with(cmu_db, ExecutorSpec("dask", scheduler=address)) == serial
 
 
-
 def test_the_spec_checks_its_values():
     with pytest.raises(MocapdbError, match="'executor' must be one of serial, processes, dask"):
         ExecutorSpec("threads")
@@ -85,6 +84,7 @@ def test_an_unreachable_scheduler_is_one_clear_error(cmu_db):
     with pytest.raises(MocapdbError, match="cannot reach the Dask scheduler"):
         with Executor(ExecutorSpec("dask", scheduler="tcp://127.0.0.1:9", timeout_s=3)):
             pass
+
 
 def mark_started(task):
     """A task that leaves a file saying it ran, then returns its number (for the pool)."""
