@@ -4,6 +4,7 @@ stream in order, the next one running while the caller commits."""
 
 from __future__ import annotations
 
+import os
 import time
 
 import pytest
@@ -84,6 +85,21 @@ def test_an_unreachable_scheduler_is_one_clear_error(cmu_db):
     with pytest.raises(MocapdbError, match="cannot reach the Dask scheduler"):
         with Executor(ExecutorSpec("dask", scheduler="tcp://127.0.0.1:9", timeout_s=3)):
             pass
+
+
+def pid_of_worker(_task):
+    return os.getpid()
+
+
+@pytest.mark.parametrize("kind", ["serial", "processes", "dask"])
+def test_submit_runs_one_task_beside_the_driver(kind):
+    """The job fits its range classifier in a worker while the driver fits the model: a
+    submitted task runs in another process at once (serial: in this one, when waited)."""
+    if kind == "dask":
+        pytest.importorskip("distributed")
+    with Executor(ExecutorSpec(kind, workers=2)) as ex:
+        wait = ex.submit(pid_of_worker, None)
+        assert (wait() == os.getpid()) == (kind == "serial")
 
 
 def mark_started(task):

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from mocapdb.corpus import Corpus
 from mocapdb.errors import MocapdbError
-from mocapdb.kernels.features import Representation, features_each
-from mocapdb.pipeline.frames import clip_subjects, iter_clip_frames
+from mocapdb.kernels.features import Representation, SkeletonLayout, features_each
+from mocapdb.pipeline.frames import Layouts, clip_subjects, frame_files, read_frames
 
 
 @dataclass
@@ -59,6 +60,76 @@ def labelled_clips(corpus: Corpus, source: str | None) -> list[tuple[str, str]]:
     return rows
 
 
+@dataclass(frozen=True)
+class DatasetFiles:
+    """What reading a :class:`Dataset` needs once the database has been asked: each clip's
+    frames file and skeleton layout, small picklable values, so that a worker process (or
+    a Dask worker) reads and featurizes the clips without the database."""
+
+    clip_ids: tuple[str, ...]
+    subjects: tuple[str, ...]
+    labels: tuple[str, ...]
+    files: tuple[Path, ...]
+    layouts: tuple[SkeletonLayout, ...]
+    representations: tuple[str, ...]
+    keep_frames: bool = False
+
+    def read(self, batch: int = 64) -> Dataset:
+        """The Dataset: frames read ``batch`` clips' files at a time (bounds memory)."""
+        reps = [Representation.parse(r) for r in self.representations]
+        feats = {str(r): [] for r in reps}
+        parts = {}
+        raw = [] if self.keep_frames else None
+        for i in range(0, len(self.clip_ids), batch):
+            chunk = dict(zip(self.clip_ids[i : i + batch], self.files[i : i + batch], strict=True))
+            frames = read_frames(chunk)
+            for clip_id, layout in zip(chunk, self.layouts[i : i + batch], strict=True):
+                for r, (X, p) in zip(
+                    reps, features_each(frames[clip_id], layout, reps), strict=True
+                ):
+                    feats[str(r)].append(X)
+                    parts.setdefault(str(r), p)
+                if raw is not None:
+                    raw.append(frames[clip_id])
+        return Dataset(
+            np.array(self.clip_ids),
+            np.array(self.subjects),
+            np.array(self.labels),
+            feats,
+            parts,
+            raw,
+        )
+
+
+def dataset_files(
+    corpus: Corpus,
+    representations,
+    *,
+    source: str | None = None,
+    clip_ids=None,
+    keep_frames: bool = False,
+) -> DatasetFiles:
+    """What :func:`load_dataset` reads of the database: the labelled clips (or ``clip_ids``,
+    unlabelled: label ''), their frames files and layouts."""
+    if clip_ids is None:
+        rows = labelled_clips(corpus, source)
+    else:
+        rows = [(c, "") for c in clip_ids]
+    ids = [r[0] for r in rows]
+    subjects = clip_subjects(corpus, ids)
+    files = frame_files(corpus, ids)
+    layouts = Layouts(corpus)
+    return DatasetFiles(
+        tuple(ids),
+        tuple(subjects[c] for c in ids),
+        tuple(r[1] for r in rows),
+        tuple(files[c] for c in ids),
+        tuple(layouts[subjects[c]] for c in ids),
+        tuple(str(Representation.parse(r)) for r in representations),
+        keep_frames,
+    )
+
+
 def load_dataset(
     corpus: Corpus,
     representations,
@@ -70,30 +141,11 @@ def load_dataset(
     """Features of the labelled clips (or of ``clip_ids``, unlabelled: label '') for each
     representation name in ``representations``. What it needs of the database is read
     first; then the database is released (readers get in): the rest reads Parquet files."""
-    if clip_ids is None:
-        rows = labelled_clips(corpus, source)
-    else:
-        rows = [(c, "") for c in clip_ids]
-    ids = [r[0] for r in rows]
-    subjects = clip_subjects(corpus, ids)
-    reps = [Representation.parse(r) for r in representations]
-    feats = {str(r): [] for r in reps}
-    parts = {}
-    raw = [] if keep_frames else None
-    for _, frames, layout in iter_clip_frames(corpus, ids, subjects):
-        for r, (X, p) in zip(reps, features_each(frames, layout, reps), strict=True):
-            feats[str(r)].append(X)
-            parts.setdefault(str(r), p)
-        if raw is not None:
-            raw.append(frames)
-    return Dataset(
-        np.array(ids),
-        np.array([subjects[c] for c in ids]),
-        np.array([r[1] for r in rows]),
-        feats,
-        parts,
-        raw,
+    files = dataset_files(
+        corpus, representations, source=source, clip_ids=clip_ids, keep_frames=keep_frames
     )
+    corpus.release()
+    return files.read()
 
 
 def frames_dataset(frames, layout, representations, clip_ids) -> Dataset:

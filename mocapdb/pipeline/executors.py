@@ -104,6 +104,24 @@ class Executor:
                     self._client.submit(fn, workers=[address], pure=False, key=f"warm-{address}")
                 )
 
+    def submit(self, fn: Callable, task) -> Callable[[], object]:
+        """Start ``fn(task)`` in a worker now and return the call that waits for its result:
+        one long task (fitting a model) beside the driver's own work. In this process
+        (serial, or a single worker) the call runs it."""
+        # One long task is worth starting the pool for, unlike one clip in map().
+        if self._processes(2) is not None:
+            future = self._pool.submit(fn, task)
+        elif self._client is not None:
+            future = self._client.submit(fn, task, pure=False)
+        else:
+            return lambda: fn(task)
+
+        def wait():
+            with _worker_deaths():
+                return future.result()
+
+        return wait
+
     def gather(self, fn: Callable, tasks: Iterable) -> list:
         """Every result of ``fn`` over ``tasks``, in task order, once all are done."""
         tasks = list(tasks)

@@ -34,13 +34,15 @@ from mocapdb.pipeline.ingest import ingest
 from mocapdb.pipeline.label import label_clips
 from mocapdb.pipeline.label_sets import import_labels
 from mocapdb.pipeline.search import DEFAULT_LEVEL, build_index, refresh_neighbors
-from mocapdb.pipeline.segment import ranges_model, segment_clips, train_ranges
+from mocapdb.pipeline.segment import plan_ranges, ranges_model, segment_clips, train_ranges
 from mocapdb.pipeline.train import (
     DEFAULT_METHOD,
     base_representation,
     check_model_name,
     clips_of_other_rigs,
-    train_model,
+    fit_task,
+    plan_training,
+    store_model,
 )
 
 STRING_REPRESENTATION = "rotmat+heading+center"
@@ -116,9 +118,9 @@ def run_job(
         # while this process trains, rather than all at once when segmentation starts.
         workers.warm(import_loader)
         skip = _invalid_clips(corpus, rep, progress)
-        _train_if_missing(corpus, spec, rep, progress)
+        ranges = _train_if_missing(corpus, spec, rep, progress, workers)
         _fit_string_codebook_if_missing(corpus, spec, rep, progress)
-        _train_ranges_if_missing(corpus, spec, rep, progress)
+        _train_ranges_if_missing(corpus, spec, rep, progress, ranges)
         skip |= _other_layouts(corpus, model, rep, progress)
         usable = [c for c in all_clips(corpus) if c not in skip]
         enc = encode_clips(
@@ -178,9 +180,13 @@ def string_representation(corpus: Corpus, model: str) -> str:
     return STRING_REPRESENTATION
 
 
-def _train_if_missing(corpus: Corpus, spec: JobSpec, rep: JobReport, progress) -> None:
+def _train_if_missing(corpus: Corpus, spec: JobSpec, rep: JobReport, progress, workers):
+    """Import the labels and train the model, if it does not exist. Its range classifier,
+    which needs only the same labelled clips, is fitted meanwhile in a worker (on two
+    cores the two fits take about as long as the longer one); returned as
+    (its FitTask, the call that waits for it), or None."""
     if corpus.q.job.model_exists(model=spec.model):
-        return
+        return None
     if spec.labels_csv is None:
         raise_no_model(spec.model)
     li = import_labels(
@@ -191,19 +197,21 @@ def _train_if_missing(corpus: Corpus, spec: JobSpec, rep: JobReport, progress) -
         + (f", {len(li.unknown)} unknown clip ids" if li.unknown else ""),
         progress,
     )
-    tr = train_model(
-        corpus,
-        spec.model,
-        method=spec.method,
-        labels_source=li.source,
-        random_state=spec.random_state,
-        representation=spec.representation,
+    main = plan_training(
+        corpus, spec.model, spec.method, li.source, spec.random_state, spec.representation
     )
+    ranges = None
+    if not corpus.q.job.model_exists(model=ranges_model(spec.model)):
+        task = plan_ranges(corpus, spec.model, main, spec.random_state)
+        ranges = task, workers.submit(fit_task, task)
+    corpus.release()  # both fits read only Parquet files
+    tr = store_model(corpus, spec.model, main, fit_task(main))
     rep.say(
         f"train: model {spec.model!r} ({spec.method}) on {tr.n_clips} clips, "
         f"{len(tr.classes)} classes, {tr.fit_seconds:.1f} s",
         progress,
     )
+    return ranges
 
 
 def _fit_string_codebook_if_missing(corpus: Corpus, spec: JobSpec, rep: JobReport, progress):
@@ -223,11 +231,16 @@ def _fit_string_codebook_if_missing(corpus: Corpus, spec: JobSpec, rep: JobRepor
     rep.say(f"codebook: {codebook_id} on {cb['n_frames']:,} frames", progress)
 
 
-def _train_ranges_if_missing(corpus: Corpus, spec: JobSpec, rep: JobReport, progress) -> None:
-    # Also its own step: the range classifier the segmenter needs beside the model.
-    if corpus.q.job.model_exists(model=ranges_model(spec.model)):
+def _train_ranges_if_missing(corpus: Corpus, spec: JobSpec, rep: JobReport, progress, started):
+    # Also its own step: the range classifier the segmenter needs beside the model (fitted
+    # in a worker since the model's training started, or here if that was an earlier run).
+    if started is not None:
+        task, wait = started
+        tr = store_model(corpus, ranges_model(spec.model), task, wait())
+    elif corpus.q.job.model_exists(model=ranges_model(spec.model)):
         return
-    tr = train_ranges(corpus, spec.model, random_state=spec.random_state)
+    else:
+        tr = train_ranges(corpus, spec.model, random_state=spec.random_state)
     rep.say(
         f"train: range classifier {tr.model!r} on {tr.n_clips} clips "
         f"(with crops and mixes), {tr.fit_seconds:.1f} s",

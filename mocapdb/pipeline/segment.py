@@ -23,13 +23,23 @@ from mocapdb.models.segmentation import Segment, ranges_model, segment_frames
 from mocapdb.pipeline.executors import Executor
 from mocapdb.pipeline.frames import Layouts, clip_subjects, read_pose_file
 from mocapdb.pipeline.train import (
+    FitTask,
+    base_of,
     base_representation,
     clips_of_other_rigs,
     model_row,
+    plan_training,
     train_model,
 )
 
-__all__ = ["SegmentTask", "ranges_model", "segment_clips", "segment_task", "train_ranges"]
+__all__ = [
+    "SegmentTask",
+    "plan_ranges",
+    "ranges_model",
+    "segment_clips",
+    "segment_task",
+    "train_ranges",
+]
 
 
 def train_ranges(corpus: Corpus, model: str, random_state: int = 0):
@@ -42,6 +52,19 @@ def train_ranges(corpus: Corpus, model: str, random_state: int = 0):
         labels_source=corpus.q.models.model_labels_source(model=model),
         random_state=random_state,
         representation=base_representation(model_row(corpus, model)),
+    )
+
+
+def plan_ranges(corpus: Corpus, model: str, planned: FitTask, random_state: int = 0) -> FitTask:
+    """:func:`train_ranges`' fit, planned beside the model's own (``planned``, not yet
+    fitted or stored): the same labelled clips, the same kind of representation."""
+    return plan_training(
+        corpus,
+        ranges_model(model),
+        "ranges",
+        planned.labels_source,
+        random_state,
+        base_of(planned.data.representations),
     )
 
 

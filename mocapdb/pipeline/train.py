@@ -25,7 +25,7 @@ from mocapdb.kernels.portable import JOINTS as PORTABLE_JOINTS
 from mocapdb.models.registry import DEFAULT_METHOD
 from mocapdb.models.registry import method as method_of
 from mocapdb.pipeline.codebooks import parse_representation, store_codebooks
-from mocapdb.pipeline.dataset import labelled_clips, load_dataset
+from mocapdb.pipeline.dataset import DatasetFiles, dataset_files, labelled_clips
 from mocapdb.pipeline.frames import Layouts, clip_subjects
 
 # Model names become file names and codebook ids: no path separators, no leading dot.
@@ -33,10 +33,15 @@ _MODEL_NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.:+-]{0,127}$")
 
 __all__ = [
     "DEFAULT_METHOD",
+    "FitTask",
+    "Fitted",
     "TrainResult",
     "check_model_name",
+    "fit_task",
     "load_model",
     "model_row",
+    "plan_training",
+    "store_model",
     "train_model",
 ]
 
@@ -60,6 +65,46 @@ class TrainResult:
     codebook_ids: list[str]
 
 
+@dataclass(frozen=True)
+class FitTask:
+    """One model to fit, as any worker can: no connection, small picklable values (the
+    clips are read from their frames files). :func:`fit_task` runs it."""
+
+    method: str
+    labels_source: str | None
+    random_state: int
+    representation: str | None  # replaces the method's default features
+    one_view: bool  # no second view: not every training skeleton has a rig it poses
+    data: DatasetFiles
+
+    def estimator(self):
+        est = method_of(self.method).build(self.random_state, self.representation)
+        if self.one_view:
+            est.set_params(novelty_view=None)
+        return est
+
+
+@dataclass(frozen=True)
+class Fitted:
+    """What :func:`fit_task` returns to the process that stores the model."""
+
+    estimator: object
+    fit_seconds: float
+    n_frames: dict  # representation -> training frames (the codebook rows record them)
+
+
+def fit_task(task: FitTask) -> Fitted:
+    """Read the training clips and fit (a pure function of its task; runs in any worker)."""
+    est = task.estimator()
+    ds = task.data.read()
+    t0 = time.perf_counter()
+    # Inner CV by actor when there are several, so choices generalise to new actors.
+    groups = ds.subjects if len(set(ds.subjects)) >= 3 else None
+    est.fit(ds, ds.labels, groups=groups)
+    n_frames = {r: int(sum(len(x) for x in clips)) for r, clips in ds.features.items()}
+    return Fitted(est, time.perf_counter() - t0, n_frames)
+
+
 def train_model(
     corpus: Corpus,
     model: str,
@@ -72,6 +117,20 @@ def train_model(
     """Fit ``method`` on every labelled clip (of ``labels_source``, or of all sources);
     ``representation`` (e.g. ``"portable"``: any rig) replaces the method's default
     features."""
+    task = plan_training(corpus, model, method, labels_source, random_state, representation)
+    corpus.release()  # the fit reads only Parquet files
+    return store_model(corpus, model, task, fit_task(task))
+
+
+def plan_training(
+    corpus: Corpus,
+    model: str,
+    method: str = DEFAULT_METHOD,
+    labels_source: str | None = None,
+    random_state: int = 0,
+    representation: str | None = None,
+) -> FitTask:
+    """What fitting ``model`` needs of the database, checked: the :class:`FitTask`."""
     check_model_name(model)
     try:
         kind = method_of(method)
@@ -80,41 +139,44 @@ def train_model(
     if representation is not None:
         parse_representation(representation)
     est = kind.build(random_state, representation)
-    if getattr(est, "novelty_view", None) is not None and not _rigged(corpus, labels_source):
-        est.set_params(novelty_view=None)  # the second view poses every training skeleton
-    ds = load_dataset(corpus, kind.representations(est), source=labels_source)
-    classes = sorted(set(ds.labels.tolist()))
+    # The second view poses every training skeleton, or is left out.
+    one_view = getattr(est, "novelty_view", None) is not None and not _rigged(corpus, labels_source)
+    if one_view:
+        est.set_params(novelty_view=None)
+    data = dataset_files(corpus, kind.representations(est), source=labels_source)
+    classes = sorted(set(data.labels))
     if len(classes) < 2:
         raise ModelError(
             f"training needs clips of at least 2 classes; the labels"
             f"{'' if labels_source is None else f' of source {labels_source!r}'} have "
             f"{len(classes)} ({', '.join(classes) or 'none'})"
         )
-    # load_dataset released the database: the fit reads only ``ds``.
-    t0 = time.perf_counter()
-    # Inner CV by actor when there are several, so choices generalise to new actors.
-    groups = ds.subjects if len(set(ds.subjects)) >= 3 else None
-    est.fit(ds, ds.labels, groups=groups)
-    fit_seconds = time.perf_counter() - t0
+    return FitTask(method, labels_source, random_state, representation, one_view, data)
+
+
+def store_model(corpus: Corpus, model: str, task: FitTask, fitted: Fitted) -> TrainResult:
+    """Store a fitted model: its artefact file, its codebook sets and its ``models`` row
+    (replacing an older one, whose file is then removed)."""
+    kind, est = method_of(task.method), fitted.estimator
     # The file first: writing it takes a second or two, with the database left to readers.
     file_name, sha = artifacts.save(est, corpus.models_dir, model)
-    codebook_ids = _store_encoders(corpus, model, kind, est, ds, random_state, fit_seconds)
+    codebook_ids = _store_encoders(corpus, model, kind, est, task, fitted)
     params = {k: _jsonable(v) for k, v in est.get_params().items()}
     trust = kind.trust(est)
     model_row = pa.Table.from_pylist(
         [
             {
                 "model": model,
-                "method": method,
-                "labels_source": labels_source,
+                "method": task.method,
+                "labels_source": task.labels_source,
                 "representations": kind.representations(est),
                 "codebook_ids": codebook_ids,
                 "classes": [str(c) for c in est.classes_],
-                "training_clips": list(ds.clip_ids),
+                "training_clips": list(task.data.clip_ids),
                 "params": json.dumps(params),
                 "artifact_file": file_name,
                 "artifact_sha256": sha,
-                "fit_seconds": fit_seconds,
+                "fit_seconds": fitted.fit_seconds,
                 "novelty_threshold": trust["novelty_threshold"],
                 "calibration": None
                 if trust["calibration"] is None
@@ -128,11 +190,16 @@ def train_model(
     if old is not None and old["artifact_file"] != file_name:
         artifacts.remove(corpus.models_dir, old["artifact_file"])  # the re-trained one
     return TrainResult(
-        model, method, len(ds), [str(c) for c in est.classes_], fit_seconds, codebook_ids
+        model,
+        task.method,
+        len(task.data.clip_ids),
+        [str(c) for c in est.classes_],
+        fitted.fit_seconds,
+        codebook_ids,
     )
 
 
-def _store_encoders(corpus, model, kind, est, ds, random_state, fit_seconds) -> list[str]:
+def _store_encoders(corpus, model, kind, est, task: FitTask, fitted: Fitted) -> list[str]:
     """The estimator's TSVQ trees as codebook sets ``<model>:<name>``; their ids."""
     ids = []
     for name, enc in kind.encoders(est).items():
@@ -144,11 +211,11 @@ def _store_encoders(corpus, model, kind, est, ds, random_state, fit_seconds) -> 
             "depth": max(enc.depths_.values()),
             "n_iter": enc.n_iter,
             "subsample": enc.subsample,
-            "random_state": random_state,
-            "clips": list(ds.clip_ids),
+            "random_state": task.random_state,
+            "clips": list(task.data.clip_ids),
             "clips_query": None,
-            "n_frames": int(sum(len(x) for x in ds.features[enc.representation])),
-            "fit_seconds": fit_seconds,
+            "n_frames": fitted.n_frames[enc.representation],
+            "fit_seconds": fitted.fit_seconds,
         }
         store_codebooks(corpus, row, dict(enc.trees_))
         ids.append(cb_id)
@@ -169,7 +236,12 @@ def _rigged(corpus: Corpus, labels_source: str | None) -> bool:
 def base_representation(row: dict) -> str | None:
     """``"portable"`` for a model trained on the portable representation (its companions,
     the range classifier and the string codebook, follow it), None for the defaults."""
-    reps = row["representations"]
+    return base_of(row["representations"])
+
+
+def base_of(representations) -> str | None:
+    """:func:`base_representation` of a model's feature representations."""
+    reps = list(representations or ())
     return "portable" if reps and all(r.startswith("portable") for r in reps) else None
 
 
