@@ -75,6 +75,7 @@ class Corpus:
         self._busy = 0  # open transactions and staged blocks: no release inside them
         self._writer_lock: WriterLock | None = None
         self._closed = False
+        self._moved = False  # copied or renamed with its folders since the last write
 
     # -- the connection -------------------------------------------------------------------
 
@@ -175,18 +176,20 @@ class Corpus:
                 con.unregister(name)
 
     def refresh_frames_view(self) -> None:
-        """(Re)create the ``frames`` view over the Parquet files (a reader cannot, and
-        need not: the stored view's relative glob resolves through file_search_path)."""
-        if self.read_only:
+        """(Re)create the ``frames`` view over the Parquet files (a reader need not: the
+        stored view's relative glob resolves through file_search_path; but a reader of a
+        database copied or renamed since its last write makes its own temporary one)."""
+        if self.read_only and not self._moved:
             return
+        scope = "TEMP" if self.read_only else ""
         root = self.frames_dir
         if any(root.glob("*/*.parquet")):
             rel = Path(os.path.relpath(root, self.db_dir)).as_posix()
             glob = sql.literal(f"{rel}/*/*.parquet")
-            self.q.frames_view.frames_view.format(frames_glob=glob)()
+            self.q.frames_view.frames_view.format(frames_glob=glob, scope=scope)()
         else:
-            self.q.frames_view.frames_view_empty()
-        self.q.frames_view.frame_values_view()
+            self.q.frames_view.frames_view_empty.format(scope=scope)()
+        self.q.frames_view.frame_values_view.format(scope=scope)()
 
     def _writable(self):
         if self.read_only:
@@ -383,12 +386,18 @@ def _find_folders(corpus: Corpus) -> None:
     if corpus.q.database.meta_value(key="database_id") is None and not corpus.read_only:
         corpus.q.database.set_meta(key="database_id", value=uuid.uuid4().hex)
     db_id = corpus.q.database.meta_value(key="database_id")
+    recorded = {key: corpus.q.database.meta_value(key=key) for key in _FOLDERS}
+    moved = corpus._moved = corpus.path is not None and _copied_or_renamed(corpus, recorded, db_id)
+    if moved and not corpus.read_only:
+        # A copy must not keep its original's id: the two would accept each other's folders.
+        db_id = uuid.uuid4().hex
+        corpus.q.database.set_meta(key="database_id", value=db_id)
     for key, leaf in _FOLDERS.items():
-        value = corpus.q.database.meta_value(key=key)
+        value = recorded[key]
         if corpus.path is None:
             value = str(Path(corpus._tmp) / leaf)
-        elif value is None:
-            value = _legacy_or_new(corpus, key, leaf)
+        elif value is None or moved:
+            value = _legacy_or_new(corpus, key, leaf) if value is None else _own_name(corpus, leaf)
             if not corpus.read_only:
                 corpus.q.database.set_meta(key=key, value=value)
         folder = Path(value)
@@ -396,9 +405,69 @@ def _find_folders(corpus: Corpus) -> None:
             folder = corpus.db_dir / folder
         if not corpus.read_only:
             folder.mkdir(parents=True, exist_ok=True)
-            if db_id is not None:
+            if moved:
+                (folder / _OWNER_FILE).write_text(db_id + "\n", encoding="utf-8")
+            elif db_id is not None:
                 _claim(folder, db_id, corpus.path)
         corpus._folders[key] = folder
+
+
+def _own_name(corpus: Corpus, leaf: str) -> str:
+    # The folder name goes into a glob: only characters that mean nothing to one.
+    return f"{_SAFE.sub('_', corpus.path.name)}.{leaf}"
+
+
+def _copied_or_renamed(corpus: Corpus, recorded: dict, db_id) -> bool:
+    """Whether this file is a copy or a renamed file of the database that recorded its
+    folders under another file name, its own folders copied or renamed with it: then it
+    uses those (a copy writing into its original's folders would sweep the original's
+    files). A file copied without its folders, beside its original, is refused for writing;
+    a file renamed alone keeps the folders it recorded."""
+    names = {key: _own_name(corpus, leaf) for key, leaf in _FOLDERS.items()}
+    other = {
+        key: value
+        for key, value in recorded.items()
+        # a default name: beside the file, named after it (legacy names are not)
+        if value is not None
+        and Path(value).name == value
+        and value != names[key]
+        and value.endswith("." + _FOLDERS[key])
+    }
+    if not other:
+        return False
+    own = [corpus.db_dir / names[key] for key in other]
+    if all(folder.is_dir() for folder in own):
+        for folder in own:
+            if _owner_of(folder) not in (None, db_id):
+                raise MocapdbError(
+                    f"{corpus.path} was copied or renamed, but the folder {folder} beside it "
+                    "belongs to another mocapdb database: move that folder away first"
+                )
+        return True
+    originals = [
+        entry.name
+        for entry in os.scandir(corpus.db_dir)
+        if entry.name != corpus.path.name
+        and f"{_SAFE.sub('_', entry.name)}.frames" == recorded["frames_dir"]
+        and entry.is_file()
+    ]
+    if originals and not corpus.read_only:
+        raise MocapdbError(
+            f"{corpus.path} is a copy of {corpus.db_dir / originals[0]} made without its "
+            f"folders: it would write into that database's {other.get('frames_dir') or other}. "
+            "Copy the folders with it (cp -a the .frames and .models folders to "
+            f"{names['frames_dir']} and {names['models_dir']})"
+        )
+    return False
+
+
+def _owner_of(folder: Path) -> str | None:
+    try:
+        return (folder / _OWNER_FILE).read_text(encoding="utf-8").strip()
+    except FileNotFoundError:
+        return None
+    except OSError as e:
+        raise MocapdbError(f"cannot read {folder / _OWNER_FILE}: {e.strerror or e}") from e
 
 
 def _legacy_or_new(corpus: Corpus, key: str, leaf: str) -> str:
@@ -406,20 +475,14 @@ def _legacy_or_new(corpus: Corpus, key: str, leaf: str) -> str:
     legacy = corpus.path.stem + "_" + leaf
     if key == "models_dir" and (corpus.db_dir / legacy).is_dir():
         return legacy
-    # The folder name goes into a glob: only characters that mean nothing to one.
-    return f"{_SAFE.sub('_', corpus.path.name)}.{leaf}"
+    return _own_name(corpus, leaf)
 
 
 def _claim(folder: Path, db_id: str, db_path: Path | None) -> None:
-    marker = folder / _OWNER_FILE
-    try:
-        owner = marker.read_text(encoding="utf-8").strip()
-    except FileNotFoundError:
-        marker.write_text(db_id + "\n", encoding="utf-8")
-        return
-    except OSError as e:
-        raise MocapdbError(f"cannot read {marker}: {e.strerror or e}") from e
-    if owner != db_id:
+    owner = _owner_of(folder)
+    if owner is None:
+        (folder / _OWNER_FILE).write_text(db_id + "\n", encoding="utf-8")
+    elif owner != db_id:
         raise MocapdbError(
             f"folder {folder} belongs to another mocapdb database (its {_OWNER_FILE} says "
             f"{owner[:12]}..., {db_path} is {db_id[:12]}...): refusing to share it"

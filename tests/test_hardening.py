@@ -4,6 +4,9 @@ test_fuzz_readers.py)."""
 
 from __future__ import annotations
 
+import shutil
+from pathlib import Path
+
 import duckdb
 import pytest
 from click.testing import CliRunner
@@ -84,6 +87,74 @@ def test_a_folder_claimed_by_another_database_is_refused(tmp_path):
     con.close()
     with pytest.raises(mocapdb.MocapdbError, match="belongs to another mocapdb database"):
         mocapdb.connect(other)
+
+
+def _copy_database(src, dst, folders=True):
+    shutil.copy2(src, dst)
+    for leaf in (".frames", ".models") if folders else ():
+        shutil.copytree(f"{src}{leaf}", f"{dst}{leaf}")
+
+
+def _one_clip_database(src, db):
+    write_clip(src, "05_01", n_frames=5, seed=1)
+    con = mocapdb.connect(db)
+    assert ingest(con, [src]).ok
+    con.close()
+
+
+def _frames_per_clip(db):
+    con = mocapdb.connect(db, read_only=True)
+    try:
+        return con.execute(
+            "SELECT c.n_frames, (SELECT count(*) FROM frames f WHERE f.clip_id = c.clip_id) "
+            "FROM clips c"
+        ).fetchall()
+    finally:
+        con.close()
+
+
+def test_a_database_copied_with_its_folders_writes_only_its_own(tmp_path):
+    """cp of the file and its folders: the copy recorded its original's folder names, so a
+    re-ingest into it deleted the original's Parquet file and wrote into its folder. Each
+    now uses the folders named after its own file, under its own id."""
+    src, a, b = tmp_path / "src", tmp_path / "a.duckdb", tmp_path / "b.duckdb"
+    _one_clip_database(src, a)
+    _copy_database(a, b)
+    write_clip(src, "05_01", n_frames=4, seed=2)  # the file changes: the copy re-ingests it
+    con = mocapdb.connect(b)
+    assert ingest(con, [src]).replaced == ["05_01"]
+    assert con.frames_dir == tmp_path / "b.duckdb.frames"
+    ids = [mocapdb.connect(d, read_only=True) for d in (a, b)]
+    assert len({c.q.database.meta_value(key="database_id") for c in ids}) == 2
+    for c in ids:
+        c.close()
+    con.close()
+    assert _frames_per_clip(a) == [(5, 5)] and _frames_per_clip(b) == [(4, 4)]
+
+
+def test_a_database_renamed_with_its_folders_reads_and_writes_them(tmp_path):
+    src, a, c = tmp_path / "src", tmp_path / "a.duckdb", tmp_path / "c.duckdb"
+    _one_clip_database(src, a)
+    for leaf in ("", ".frames", ".models"):
+        Path(f"{a}{leaf}").rename(f"{c}{leaf}")
+    Path(f"{a}.lock").unlink(missing_ok=True)
+    # A reader first (the stored view still names a.duckdb.frames), then a writer.
+    assert _frames_per_clip(c) == [(5, 5)]
+    con = mocapdb.connect(c)
+    assert ingest(con, [src]).unchanged == ["05_01"]
+    assert con.q.database.meta_value(key="frames_dir") == "c.duckdb.frames"
+    con.close()
+    assert _frames_per_clip(c) == [(5, 5)] and not Path(f"{a}.frames").exists()
+
+
+def test_a_database_copied_without_its_folders_beside_its_original_is_refused(tmp_path):
+    src, a, b = tmp_path / "src", tmp_path / "a.duckdb", tmp_path / "b.duckdb"
+    _one_clip_database(src, a)
+    _copy_database(a, b, folders=False)
+    with pytest.raises(mocapdb.MocapdbError, match="copy of .*a.duckdb made without its folders"):
+        mocapdb.connect(b)
+    assert _frames_per_clip(b) == [(5, 5)]  # reading is harmless
+    assert _frames_per_clip(a) == [(5, 5)]
 
 
 def test_a_clip_id_taken_by_another_path_is_refused_unless_replace(tmp_path):
