@@ -191,6 +191,21 @@ class Corpus:
             self.q.frames_view.frames_view_empty.format(scope=scope)()
         self.q.frames_view.frame_values_view.format(scope=scope)()
 
+    def check_output(self, out) -> Path:
+        """``out`` as a Path, unless writing it would destroy this database: the file, its
+        write-ahead log or lock, or anything in its folders (a user's ``--out``)."""
+        out = Path(out)
+        if self.path is None:
+            return out
+        target = out.resolve()
+        files = {Path(f"{self.path}{suffix}").resolve() for suffix in ("", ".wal", ".lock")}
+        folders = [self.frames_dir.resolve(), self.models_dir.resolve()]
+        if target in files or any(f == target or f in target.parents for f in folders):
+            raise MocapdbError(
+                f"{out} is the database {self.path} or one of its files or folders: write elsewhere"
+            )
+        return out
+
     def _writable(self):
         if self.read_only:
             raise MocapdbError(f"database {self.path} is open read-only")

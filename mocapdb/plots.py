@@ -29,6 +29,7 @@ def _save(plt, fig, out) -> None:
 
 def plot_strings(corpus, clip_id: str, codebook_id: str, levels, out) -> Path:
     """One row per level: the codeword held over each frame run, as colour bands."""
+    out = corpus.check_output(out)
     rows = corpus.q.plots.clip_strings(clip_id=clip_id, codebook_id=codebook_id)
     rows = [r for r in rows if levels is None or r[0] in levels]
     if not rows:
@@ -59,6 +60,7 @@ def plot_strings(corpus, clip_id: str, codebook_id: str, levels, out) -> Path:
 
 def plot_histograms(corpus, clip_id: str, codebook_id: str, level: int, out) -> Path:
     """One panel per body part: the share of frames on each codeword of ``level``."""
+    out = corpus.check_output(out)
     rows = corpus.q.plots.clip_histograms(clip_id=clip_id, codebook_id=codebook_id, level=level)
     if not rows:
         raise MocapdbError(

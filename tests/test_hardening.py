@@ -157,6 +157,27 @@ def test_a_database_copied_without_its_folders_beside_its_original_is_refused(tm
     assert _frames_per_clip(a) == [(5, 5)]
 
 
+@pytest.mark.parametrize(
+    "command, target",
+    [
+        (["export", "05_01", "--format", "amc", "--out"], "{db}"),
+        (["export", "05_01", "--format", "bvh", "--out"], "{db}.lock"),
+        (["view", "05_01", "--out"], "{db}.frames/05_01.gif"),
+        (["plot", "strings", "05_01", "--codebook", "cb", "--out"], "{db}.models/s.png"),
+        (["evaluate", "--protocol", "loso", "--out"], "{db}.models"),
+    ],
+)
+def test_an_out_path_never_overwrites_the_database(tmp_path, command, target):
+    """`export --out mocap.duckdb` wrote the clip over the database file (exit 0; the file
+    then no longer opened); every --out refuses the database's own files and folders."""
+    src, db = tmp_path / "src", tmp_path / "m.duckdb"
+    _one_clip_database(src, db)
+    out = target.format(db=db)
+    r = CliRunner().invoke(main, [*command, out, "--db", str(db)])
+    assert r.exit_code == 1 and "is the database" in r.output, r.output
+    assert _frames_per_clip(db) == [(5, 5)]
+
+
 def test_a_clip_id_taken_by_another_path_is_refused_unless_replace(tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
     write_clip(a, "05_01", n_frames=4, seed=1)

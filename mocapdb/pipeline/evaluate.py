@@ -123,6 +123,8 @@ def evaluate(
     paper: bool = True,
 ) -> dict:
     """Run the protocol; return the report (and write it under ``out``)."""
+    if out is not None:
+        out = corpus.check_output(out)  # before minutes of folds, not after
     kinds = {"default": DEFAULT_METHOD}
     if paper and protocol != "openset":  # the paper's methods have no open-set rule
         kinds["paper"] = "D"

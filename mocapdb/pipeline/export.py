@@ -38,6 +38,7 @@ def export_clip(corpus: Corpus, clip_id: str, fmt: str, out) -> Path:
     """Write clip ``clip_id`` as ``fmt`` (bvh or amc) to ``out``; return the path."""
     if fmt not in FORMATS:
         raise MocapdbError(f"'format' must be one of {', '.join(FORMATS)} (got {fmt!r})")
+    out = corpus.check_output(out)
     row = corpus.q.corpus.clip_export_row(clip_id=clip_id)
     if row is None:
         raise MocapdbError(f"no clip {clip_id!r}")
@@ -53,7 +54,6 @@ def export_clip(corpus: Corpus, clip_id: str, fmt: str, out) -> Path:
     else:
         layout = Layouts(corpus)[row["subject"]]
         text = bvh_text_of_asf(skeleton, row["bone_order"], frames, layout, row["fps"])
-    out = Path(out)
     try:
         out.write_text(text, encoding="utf-8")
     except OSError as e:

@@ -244,6 +244,7 @@ def export_clip(
     kind = Path(out).suffix.lower()
     if kind not in (".gif", ".html", ".htm"):
         raise ValueError(f"'out' must end in .gif or .html (got {str(out)!r})")
+    out = corpus.check_output(out)
     row = clip_row(corpus, clip_id)
     if kind == ".gif":
         poses = clip_poses(corpus, clip_id, first=first, last=last, step=gif_step(row["fps"]))
