@@ -8,6 +8,8 @@ import json
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from factories import write
+from test_bvh import GOOD as TWO_JOINT_RIG  # Hips and Chest: no rig the portable features pose
 
 import mocapdb
 from mocapdb.cli import main
@@ -344,6 +346,44 @@ def test_a_file_of_another_rig_is_refused_by_a_per_bone_codebook(mixed_db, data_
         con.close()
 
 
+def test_clips_a_model_or_codebook_cannot_read_are_skipped_by_name(mixed_db, data_dir, tmp_path):
+    """A two-joint BVH rig ingests, but the portable features cannot pose it: labelling with
+    a portable model failed for every clip of the batch ("the portable representation needs
+    joint(s) spine, ..."), and so did every later job; encoding every clip with a per-bone
+    codebook failed on the first BVH trial ("'X' must have 261 columns"). Such clips are
+    left out and named; the others are labelled and encoded."""
+    from conftest import copy_db
+
+    from mocapdb.pipeline.label import label_clips
+    from mocapdb.pipeline.label_sets import import_labels
+    from mocapdb.pipeline.train import clips_of_other_rigs, train_model
+
+    tiny = write(tmp_path / "rigs" / "tiny.bvh", TWO_JOINT_RIG)
+    con = mocapdb.connect(copy_db(mixed_db, tmp_path))
+    try:
+        assert ingest(con, [tiny]).ok
+        import_labels(con, data_dir / "cmu" / "labels.csv", label_column="category", source="cmu")
+        train_model(con, "any", labels_source="cmu", representation="portable")
+        assert clips_of_other_rigs(con, "any") == ["tiny.bvh"]
+        r = label_clips(con, "any", ["02_01", "tiny.bvh", "02_01.bvh"])
+        assert r.n_clips == 2 and r.skipped == ["tiny.bvh"]
+        assert "1 clips (tiny.bvh): their skeletons lack joints" in r.skipped_note
+        rows = con.execute("SELECT clip_id FROM predictions WHERE model = 'any' ORDER BY 1")
+        assert rows.fetchall() == [("02_01",), ("02_01.bvh",)]
+        amc = [
+            c for (c,) in con.execute("SELECT clip_id FROM clips WHERE format = 'amc'").fetchall()
+        ]
+        params = FitParams(representation="rotmat", parts=("full",), depth=6, subsample=8)
+        fit_codebooks(con, "bones", params, clip_ids=amc)
+        report = encode_clips(con, "bones", string_levels=[6], histogram_levels=[1])
+        assert report.clips == len(amc)
+        assert "41 clips (01_01.bvh, 01_08.bvh, 01_14.bvh and 38 more): they are of " in (
+            report.summary()
+        )
+    finally:
+        con.close()
+
+
 def test_a_per_bone_model_refuses_to_segment_clips_of_another_rig(mixed_db, data_dir, tmp_path):
     """Segmenting a BVH trial with a model trained on the AMC clips' per-bone features is a
     clear error naming the clip (it was an IndexError deep in the scorer); a portable model
@@ -360,7 +400,8 @@ def test_a_per_bone_model_refuses_to_segment_clips_of_another_rig(mixed_db, data
         import_labels(con, data_dir / "cmu" / "labels.csv", label_column="category", source="cmu")
         train_model(con, "bones", labels_source="cmu")
         with pytest.raises(
-            ModelError, match=r"'bones' was trained on other skeletons than .*06_12\.bvh"
+            ModelError,
+            match=r"'bones' cannot segment 1 clips \(06_12\.bvh\): they are of skeletons",
         ):
             segment_clips(con, "bones", ["06_12.bvh"])
         assert "06_12.bvh" in clips_of_other_rigs(con, "bones")

@@ -90,6 +90,8 @@ def label(db_path, model, selection, executor):
         r = label_clips(db, model, select_clips(db, selection), executor=workers)
     shown = ", ".join(f"{k} {v}" for k, v in r.counts.items())
     click.echo(f"model {r.model}: labelled {r.n_clips} clips ({shown})")
+    if r.skipped:
+        click.echo(f"skipped: {r.skipped_note}")
 
 
 @main.command()

@@ -24,6 +24,7 @@ from mocapdb.pipeline.codebooks import codebook_set
 from mocapdb.pipeline.encode_tasks import Encoded, EncodeTask, encode_task
 from mocapdb.pipeline.executors import Executor
 from mocapdb.pipeline.frames import Layouts, all_clips, clip_subjects
+from mocapdb.pipeline.train import unreadable_clips, unreadable_note
 from mocapdb.pipeline.tree_files import export_trees
 
 # Clips encoded per transaction: bounds memory, and what a killed encode redoes.
@@ -40,12 +41,14 @@ class EncodeReport:
     seconds: float = 0.0
     string_levels: list[int] = field(default_factory=list)
     histogram_levels: list[int] = field(default_factory=list)
+    skipped_note: str = ""  # clips the codebook cannot read: "N clips (...): why"
 
     def summary(self) -> str:
         return (
             f"codebook {self.codebook_id}: {self.clips} clips, {self.frames:,} frames "
             f"encoded in {self.seconds:.1f} s; strings at levels "
             f"{_span(self.string_levels)}, histograms at levels {_span(self.histogram_levels)}"
+            + (f"; skipped: {self.skipped_note}" if self.skipped_note else "")
         )
 
 
@@ -88,8 +91,16 @@ def encode_clips(
     if only_new:
         done = set(corpus.q.encode.encoded_clips(codebook_id=codebook_id))
         clip_ids = [c for c in clip_ids if c not in done]
+    # Clips of a rig the codebook cannot read are left out, named, instead of failing all.
+    reps = [cb["representation"]]
+    skipped = unreadable_clips(corpus, reps, cb["clips"], clip_ids)
+    unread = set(skipped)
+    clip_ids = [c for c in clip_ids if c not in unread]
     report = EncodeReport(
-        codebook_id, string_levels=string_levels, histogram_levels=histogram_levels
+        codebook_id,
+        string_levels=string_levels,
+        histogram_levels=histogram_levels,
+        skipped_note=unreadable_note(skipped, reps) if skipped else "",
     )
     t0 = time.perf_counter()
     parts = tuple(cb["parts"])

@@ -43,6 +43,7 @@ from mocapdb.pipeline.train import (
     fit_task,
     plan_training,
     store_model,
+    unreadable_note,
 )
 
 STRING_REPRESENTATION = "rotmat+heading+center"
@@ -159,17 +160,13 @@ def _invalid_clips(corpus: Corpus, rep: JobReport, progress) -> set[str]:
 
 
 def _other_layouts(corpus: Corpus, model: str, rep: JobReport, progress) -> set[str]:
-    """Clips of skeletons whose pose layout the model and its string codebook were not
-    trained on (a BVH rig beside AMC training clips): their per-bone features mean nothing
-    to the model, so they are skipped (with one line) rather than mislabelled."""
-    other = clips_of_other_rigs(corpus, model)  # none for a portable model and its strings
+    """Clips the model and its string codebook cannot read (a BVH rig beside per-bone AMC
+    training clips; a rig without the joints a portable model poses): skipped, with one
+    line, rather than mislabelled or failing the job on every run."""
+    other = clips_of_other_rigs(corpus, model)
     if other:
-        shown = ", ".join(other[:3]) + (" ..." if len(other) > 3 else "")
-        rep.say(
-            f"skipped: {len(other)} clips of skeletons the model was not trained on "
-            f"({shown}): use a portable representation to label them",
-            progress,
-        )
+        reps = corpus.q.models.model_row(model=model)["representations"]
+        rep.say(f"skipped: {unreadable_note(other, reps)}", progress)
     return set(other)
 
 

@@ -10,7 +10,7 @@ right, and ``novelty`` the score the decision compared with the model's
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +24,7 @@ from mocapdb.models.registry import method as method_of
 from mocapdb.pipeline.dataset import Dataset
 from mocapdb.pipeline.executors import Executor
 from mocapdb.pipeline.frames import Layouts, all_clips, clip_subjects, read_pose_file
-from mocapdb.pipeline.train import model_row
+from mocapdb.pipeline.train import clips_of_other_rigs, model_row, unreadable_note
 
 # Clips per task: a fixed size whatever the executor, so every executor predicts the same
 # groups of clips (and so the same bits); several tasks per commit keep workers busy.
@@ -36,6 +36,8 @@ class LabelResult:
     model: str
     n_clips: int
     counts: dict[str, int]
+    skipped: list[str] = field(default_factory=list)  # clips the model cannot read
+    skipped_note: str = ""  # "N clips (...): why", for a line about them
 
 
 @dataclass(frozen=True)
@@ -100,7 +102,12 @@ def label_clips(
     _artefact(*artefact)  # a bad artefact fails here, once, before any task is sent
     if clip_ids is None:
         clip_ids = all_clips(corpus)
-    tasks = _tasks(corpus, list(clip_ids), row, artefact)
+    # A clip of a rig the model cannot read is left out (and named), not mislabelled, and
+    # does not stop the others.
+    skipped = clips_of_other_rigs(corpus, model, clip_ids)
+    unread = set(skipped)
+    clip_ids = [c for c in clip_ids if c not in unread]
+    tasks = _tasks(corpus, clip_ids, row, artefact)
     executor = executor or Executor()
     counts: dict[str, int] = {}
     corpus.release()  # workers read Parquet files and the artefact: readers may get in
@@ -117,7 +124,8 @@ def label_clips(
         for r in results:
             for v in r[2]:
                 counts[v] = counts.get(v, 0) + 1
-    return LabelResult(model, len(clip_ids), dict(sorted(counts.items())))
+    note = unreadable_note(skipped, row["representations"]) if skipped else ""
+    return LabelResult(model, len(clip_ids), dict(sorted(counts.items())), skipped, note)
 
 
 def _tasks(corpus: Corpus, clip_ids: list[str], row: dict, artefact) -> list[LabelTask]:

@@ -30,6 +30,7 @@ from mocapdb.pipeline.train import (
     model_row,
     plan_training,
     train_model,
+    unreadable_note,
 )
 
 __all__ = [
@@ -112,12 +113,8 @@ def segment_clips(
     row = model_row(corpus, model)
     other = clips_of_other_rigs(corpus, model, clip_ids)
     if other:
-        shown = ", ".join(other[:3]) + (f" and {len(other) - 3} more" if len(other) > 3 else "")
-        raise ModelError(
-            f"model {model!r} was trained on other skeletons than those of {shown}: its "
-            "per-bone features cannot read them (segment them with a model trained with "
-            "--representation portable)"
-        )
+        note = unreadable_note(other, row["representations"])
+        raise ModelError(f"model {model!r} cannot segment {note}")
     ranges = model_row(corpus, ranges_model(model))
     subjects = clip_subjects(corpus, clip_ids)
     info = {r[0]: r for r in corpus.q.corpus.clip_files(clip_ids=list(clip_ids))}

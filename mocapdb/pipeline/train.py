@@ -227,10 +227,11 @@ def _rigged(corpus: Corpus, labels_source: str | None) -> bool:
     features (the improved model's second view) pose."""
     ids = [c for c, _ in labelled_clips(corpus, labels_source)]
     layouts = Layouts(corpus)
-    return all(
-        layouts[s].rig is not None and set(PORTABLE_JOINTS) <= {j for j, _ in layouts[s].joint_map}
-        for s in set(clip_subjects(corpus, ids).values())
-    )
+    return all(_posable(layouts[s]) for s in set(clip_subjects(corpus, ids).values()))
+
+
+def _posable(layout) -> bool:
+    return layout.rig is not None and set(PORTABLE_JOINTS) <= {j for j, _ in layout.joint_map}
 
 
 def base_representation(row: dict) -> str | None:
@@ -246,16 +247,47 @@ def base_of(representations) -> str | None:
 
 
 def clips_of_other_rigs(corpus: Corpus, model: str, clip_ids=None) -> list[str]:
-    """Clips (of ``clip_ids``, default every clip) whose pose layout none of the model's
-    training clips has (a BVH rig beside AMC training clips), sorted: features per bone
-    mean nothing to a model trained on other bones. None for a portable model, which
-    reads every rig."""
-    if base_representation(model_row(corpus, model)) == "portable":
-        return []
+    """Clips (of ``clip_ids``, default every clip) the model cannot read, sorted (see
+    :func:`unreadable_clips`)."""
+    row = model_row(corpus, model)
+    return unreadable_clips(corpus, row["representations"], row["training_clips"], clip_ids)
+
+
+def unreadable_clips(corpus: Corpus, representations, training_clips, clip_ids=None) -> list[str]:
+    """Clips (of ``clip_ids``, default every clip) that a model or codebook of these
+    ``representations``, fitted on ``training_clips``, cannot read, sorted. Per-bone
+    features mean nothing to a model trained on other bones: clips whose pose layout none
+    of the training clips has (a BVH rig beside AMC training clips). The portable features
+    read any rig that has every canonical joint: clips of other rigs (a two-joint BVH)."""
     layout = dict(corpus.q.job.clip_layouts())
-    trained = layouts_of(corpus, corpus.q.job.training_clips(model=model), layout)
-    wanted = layout if clip_ids is None else set(clip_ids)
-    return sorted(c for c in wanted if c in layout and layout[c] not in trained)
+    wanted = [c for c in (layout if clip_ids is None else clip_ids) if c in layout]
+    if base_of(representations) == "portable":
+        subjects = clip_subjects(corpus, wanted)
+        layouts = Layouts(corpus)
+        posable = {s: _posable(layouts[s]) for s in set(subjects.values())}
+        return sorted({c for c in wanted if not posable[subjects[c]]})
+    trained = layouts_of(corpus, training_clips, layout)
+    return sorted({c for c in wanted if layout[c] not in trained})
+
+
+def unreadable_note(clips, representations) -> str:
+    """``N clips (a, b, c and k more): why``, for a line about :func:`unreadable_clips`."""
+    shown = ", ".join(clips[:3]) + (f" and {len(clips) - 3} more" if len(clips) > 3 else "")
+    return f"{len(clips)} clips ({shown}): {why_unreadable(representations)}"
+
+
+def why_unreadable(representations) -> str:
+    """Why :func:`unreadable_clips` of a model or codebook of these representations are
+    left out, and what to do, for a message about them."""
+    if base_of(representations) == "portable":
+        return (
+            "their skeletons lack joints the portable features pose (a rig needs every "
+            "canonical joint: pelvis, spine, chest, neck, head, arms, legs, toes)"
+        )
+    return (
+        "they are of skeletons the model was not trained on, which its per-bone features "
+        "cannot read (a model trained with --representation portable reads any rig)"
+    )
 
 
 def layouts_of(corpus: Corpus, clip_ids, layout: dict | None = None) -> set[str]:
