@@ -68,3 +68,7 @@ SELECT novelty_threshold, calibration FROM models WHERE model = $model;
 -- The model's segments of the staged clips go (they were segmented into nothing).
 DELETE FROM segments WHERE model = $model
     AND clip_id IN (SELECT clip_id FROM staged_segment_clips);
+
+-- name: codebook_owner -> value
+-- The model one of whose trees is this codebook set (NULL: none).
+SELECT min(model) FROM models WHERE list_contains(codebook_ids, $codebook_id);

@@ -42,6 +42,11 @@ BAD = {
         "unknown token 'bogus'",
     ),
     "codebook too deep": (["codebook", "fit", "--codebook", "x", "--levels", "31"], "31"),
+    "an empty codebook id": (["codebook", "fit", "--codebook", "", "--levels", "2"], "'codebook'"),
+    "a codebook id that leaves its folder": (
+        ["codebook", "fit", "--codebook", "../../evilcb", "--levels", "2"],
+        "'codebook' must be",
+    ),
     "backwards frame range": (
         ["subclip", "05_01", "--codebook", "cb", "--level", "4", "--frames", "30-10"],
         "first <= last",
@@ -156,3 +161,55 @@ def test_a_read_only_command_on_a_missing_database(tmp_path):
     r = CliRunner().invoke(main, ["query", "--db", str(tmp_path / "none.duckdb"), "SELECT 1"])
     assert r.exit_code == 1 and "no database at" in r.stderr
     assert not (tmp_path / "none.duckdb").exists()  # a reader creates nothing
+
+
+@pytest.fixture(scope="module")
+def job_db(tmp_path_factory):
+    """A synthetic corpus after `mocapdb run --model m`: a model, its ranges model and the
+    job's string codebook ``m:strings``, encoded, with neighbours."""
+    root = tmp_path_factory.mktemp("cli_job")
+    rows = []
+    for i in range(1, 7):
+        write_clip(root / "data", f"0{i % 3 + 1}_0{i}", n_frames=60, seed=i)
+        rows.append(f"0{i % 3 + 1}_0{i},{'walk' if i % 2 else 'run'}\n")
+    csv = write(root / "labels.csv", "clip_id,class\n" + "".join(rows))
+    db = str(root / "m.duckdb")
+    run = ["run", str(root / "data"), "--db", db, "--model", "m", "--executor", "serial", "-q"]
+    r = CliRunner().invoke(main, [*run, "--labels", str(csv)])
+    assert r.exit_code == 0, r.output
+    return {"db": db, "run": run}
+
+
+def _strings_and_neighbors(db):
+    r = CliRunner().invoke(
+        main,
+        [
+            "query",
+            "--db",
+            db,
+            "SELECT (SELECT count(*) FROM motion_strings WHERE codebook_id = 'm:strings'),"
+            " (SELECT count(*) FROM neighbors WHERE codebook_id = 'm:strings')",
+        ],
+    )
+    assert r.exit_code == 0, r.output
+    return r.output.split("\n")[2].split()
+
+
+@pytest.mark.parametrize(
+    ("codebook_id", "owner"),
+    [("m:strings", "m"), ("m:pose0", "m"), ("m:ranges:pose0", "m:ranges")],
+)
+def test_codebook_fit_refuses_a_models_codebook(job_db, codebook_id, owner):
+    before = _strings_and_neighbors(job_db["db"])
+    assert int(before[0]) > 0 and int(before[1]) > 0
+    fit = ["codebook", "fit", "--db", job_db["db"], "--levels", "2", "-q", "--codebook"]
+    r = CliRunner().invoke(main, [*fit, codebook_id])
+    assert r.exit_code == 1 and isinstance(r.exception, SystemExit), repr(r.exception)
+    assert f"codebook {codebook_id!r} belongs to model {owner!r}" in r.stderr, r.stderr
+    assert _strings_and_neighbors(job_db["db"]) == before
+    # The job still fits and reads its own string codebook; a user's own set refits freely.
+    r = CliRunner().invoke(main, job_db["run"])
+    assert r.exit_code == 0, r.output
+    for _ in range(2):
+        r = CliRunner().invoke(main, [*fit, "mine"])
+        assert r.exit_code == 0, r.output

@@ -18,6 +18,7 @@ from mocapdb.pipeline.codebooks import MAX_DEPTH, FitParams, fit_codebooks
 from mocapdb.pipeline.encode import encode_clips
 from mocapdb.pipeline.executors import Executor
 from mocapdb.pipeline.frames import select_clips
+from mocapdb.pipeline.job import check_user_codebook
 
 
 @main.group()
@@ -88,6 +89,8 @@ def codebook_fit(
     """Fit one TSVQ tree per part and store the set in codebook_sets / codebooks.
 
     Fitting again under the same name replaces the set and drops what was encoded with it.
+    A model's sets are refused: its trees and, for a model NAME, NAME:strings (the string
+    codebook `mocapdb run` fits and encodes with).
 
     \b
     Example:
@@ -95,6 +98,7 @@ def codebook_fit(
             --clips-query "SELECT clip_id FROM labels WHERE source = 'hdm05'"
     """
     with open_corpus(db_path) as db:
+        check_user_codebook(db, codebook_id)
         params = FitParams(
             representation=representation,
             parts=tuple(p.strip() for p in parts.split(",") if p.strip()),

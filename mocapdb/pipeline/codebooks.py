@@ -9,6 +9,7 @@ the rows alone.
 
 from __future__ import annotations
 
+import re
 import time
 from dataclasses import dataclass
 
@@ -17,7 +18,7 @@ import pyarrow as pa
 
 from mocapdb import stored
 from mocapdb.corpus import Corpus
-from mocapdb.errors import CodebookError, known_or_hint
+from mocapdb.errors import CodebookError, MocapdbError, known_or_hint
 from mocapdb.kernels.features import Representation
 from mocapdb.kernels.tsvq import TSVQTree, fit_tsvq
 from mocapdb.pipeline.frames import clips_from_query, iter_clip_features
@@ -27,6 +28,9 @@ PARTS = ("full", "torso", "rhand", "lhand", "rleg", "lleg")
 # Deepest tree: level n has 2^n codewords, so memory doubles per level (level 20 needed
 # 3.2 GB); deeper than any representation has frames to split.
 MAX_DEPTH = 16
+# Model names and codebook ids (a model's sets are ``<model>:<name>``) share one rule: names
+# become file names, so no path separators and no leading dot or dash.
+_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.:+-]{0,127}")
 
 
 @dataclass(frozen=True)
@@ -39,6 +43,17 @@ class FitParams:
     n_iter: int = 20
     subsample: int = 1
     random_state: int | None = 0
+
+
+def check_name(name: str, what: str, error: type[MocapdbError] = CodebookError) -> str:
+    """``name`` if it is a valid model name or codebook id, else ``error`` naming ``what``."""
+    # fullmatch: ``$`` would let a trailing newline through.
+    if not _NAME.fullmatch(name or "") or ".." in name:
+        raise error(
+            f"'{what}' must be 1-128 letters, digits or _ . : + - , not starting with . or - "
+            f"and without '..' (got {name!r})"
+        )
+    return name
 
 
 def part_columns(parts_of_columns: np.ndarray, part: str) -> np.ndarray:

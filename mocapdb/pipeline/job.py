@@ -25,8 +25,8 @@ from pathlib import Path
 
 from mocapdb.artifacts import import_loader
 from mocapdb.corpus import Corpus
-from mocapdb.errors import ModelError
-from mocapdb.pipeline.codebooks import FitParams, fit_codebooks
+from mocapdb.errors import CodebookError, ModelError
+from mocapdb.pipeline.codebooks import FitParams, check_name, fit_codebooks
 from mocapdb.pipeline.encode import encode_clips
 from mocapdb.pipeline.executors import SERIAL, Executor, ExecutorSpec
 from mocapdb.pipeline.frames import all_clips
@@ -66,6 +66,32 @@ class JobReport:
 
 def string_codebook(model: str) -> str:
     return f"{model}:strings"
+
+
+def codebook_owner(corpus: Corpus, codebook_id: str) -> str | None:
+    """The model a codebook set belongs to: one of its trees (``models.codebook_ids``) or
+    the string codebook this job fits for it (even before it is fitted); None for a set of
+    the user's own."""
+    owner = corpus.q.models.codebook_owner(codebook_id=codebook_id)
+    if owner is None:
+        models = corpus.q.models.model_names()
+        owner = next((m for m in models if string_codebook(m) == codebook_id), None)
+    return owner
+
+
+def check_user_codebook(corpus: Corpus, codebook_id: str) -> str:
+    """``codebook_id`` if ``mocapdb codebook fit`` may (re)fit it: a valid id that no model
+    owns. Refitting a model's set would drop the strings, neighbours and index the model and
+    the job read; the job fits ``<model>:strings`` itself through ``fit_codebooks``, which
+    does not ask this."""
+    check_name(codebook_id, "codebook")
+    owner = codebook_owner(corpus, codebook_id)
+    if owner is not None:
+        raise CodebookError(
+            f"codebook {codebook_id!r} belongs to model {owner!r} (refitting it would drop what "
+            f"the model and `mocapdb run` read): fit your own under another name"
+        )
+    return codebook_id
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,6 @@ open-set threshold and the calibration map. What a method can do is asked of
 from __future__ import annotations
 
 import json
-import re
 import time
 from dataclasses import dataclass
 
@@ -24,12 +23,9 @@ from mocapdb.errors import ModelError, known_or_hint
 from mocapdb.kernels.portable import JOINTS as PORTABLE_JOINTS
 from mocapdb.models.registry import DEFAULT_METHOD
 from mocapdb.models.registry import method as method_of
-from mocapdb.pipeline.codebooks import parse_representation, store_codebooks
+from mocapdb.pipeline.codebooks import check_name, parse_representation, store_codebooks
 from mocapdb.pipeline.dataset import DatasetFiles, dataset_files, labelled_clips
 from mocapdb.pipeline.frames import Layouts, clip_subjects
-
-# Model names become file names and codebook ids: no path separators, no leading dot.
-_MODEL_NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.:+-]{0,127}$")
 
 __all__ = [
     "DEFAULT_METHOD",
@@ -47,12 +43,7 @@ __all__ = [
 
 
 def check_model_name(model: str) -> str:
-    if not _MODEL_NAME.match(model or "") or ".." in model:
-        raise ModelError(
-            f"'model' must be 1-128 letters, digits or _ . : + - , not starting with . or - "
-            f"and without '..' (got {model!r})"
-        )
-    return model
+    return check_name(model, "model", ModelError)
 
 
 @dataclass(frozen=True)
