@@ -42,6 +42,11 @@ BAD = {
         "unknown token 'bogus'",
     ),
     "codebook too deep": (["codebook", "fit", "--codebook", "x", "--levels", "31"], "31"),
+    "a part twice": (
+        ["codebook", "fit", "--codebook", "x", "--parts", "full,torso,full"],
+        "'parts' must be one or more distinct parts of full, torso",
+    ),
+    "no parts": (["codebook", "fit", "--codebook", "x", "--parts", ""], "'parts' must be"),
     "an empty codebook id": (["codebook", "fit", "--codebook", "", "--levels", "2"], "'codebook'"),
     "a codebook id that leaves its folder": (
         ["codebook", "fit", "--codebook", "../../evilcb", "--levels", "2"],

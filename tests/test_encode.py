@@ -150,6 +150,18 @@ def test_udf_errors_name_the_codebook(encoded):
         encode_clips(encoded, "nope")
 
 
+@pytest.mark.parametrize(
+    ("parts", "got"),
+    [((), "''"), (("full", "torso", "full"), "'full,torso,full'"), (("nose",), "'nose'")],
+)
+def test_bad_parts_are_refused_before_any_work(con, parts, got):
+    # The empty in-memory corpus would fail later ("no training clips"): the parts come first.
+    with pytest.raises(
+        CodebookError, match=rf"'parts' must be one or more distinct .*\(got {got}\)"
+    ):
+        fit_codebooks(con, "cb", FitParams(parts=parts, depth=2))
+
+
 def test_udf_from_a_second_connection_after_the_first_closes(real_db, tmp_path):
     db = copy_db(real_db, tmp_path)
     a = mocapdb.connect(db)

@@ -39,7 +39,7 @@ def codebook():
     "--parts",
     default="full,torso,rhand,lhand,rleg,lleg",
     show_default=True,
-    help="Comma-separated: full (all columns) and/or the five body parts.",
+    help="Comma-separated, each at most once: full (all columns) and/or the five body parts.",
 )
 @click.option(
     "--levels",

@@ -95,9 +95,14 @@ def fit_codebooks(
     rep = parse_representation(params.representation)
     if not 1 <= params.depth <= MAX_DEPTH:
         raise CodebookError(f"'depth' must be in [1, {MAX_DEPTH}] (got {params.depth})")
-    for p in params.parts:
-        if p not in PARTS:
-            raise CodebookError(f"'parts' must be among {', '.join(PARTS)} (got {p!r})")
+    # Checked before the features are read: an empty list failed only when storing, and a
+    # repeated part was stored twice, which broke every later encode with the set.
+    parts = params.parts
+    if not parts or any(p not in PARTS for p in parts) or len(set(parts)) < len(parts):
+        raise CodebookError(
+            f"'parts' must be one or more distinct parts of {', '.join(PARTS)} "
+            f"(got {','.join(parts)!r})"
+        )
     if clip_ids is None:
         clip_ids = clips_from_query(corpus, clips_query)
     if not clip_ids:
