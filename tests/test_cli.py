@@ -1,10 +1,14 @@
 from __future__ import annotations
 
+import json
+
 import click
+import duckdb
 import pytest
 from click.testing import CliRunner
 from factories import write, write_clip
 
+import mocapdb
 from mocapdb.cli import main
 
 
@@ -73,3 +77,33 @@ def test_library_errors_become_cli_errors(tmp_path):
     assert "no such file or folder" in r.output and "Traceback" not in r.output
     r = CliRunner().invoke(main, ["query", "--db", str(tmp_path / "m.duckdb"), "SELEC 1"])
     assert r.exit_code == 1 and "syntax error" in r.output.lower()
+
+
+@pytest.fixture
+def empty_db(tmp_path):
+    db = tmp_path / "m.duckdb"
+    mocapdb.connect(db).close()
+    return str(db)
+
+
+def test_query_json_prints_every_row_unless_asked_for_fewer(empty_db):
+    sql = "SELECT range AS i FROM range(100)"
+    r = CliRunner().invoke(main, ["query", "--db", empty_db, "--json", sql])
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.stdout) == [{"i": i} for i in range(100)] and r.stderr == ""
+    r = CliRunner().invoke(main, ["query", "--db", empty_db, "--json", "--max-rows", "3", sql])
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.stdout) == [{"i": 0}, {"i": 1}, {"i": 2}]
+    assert "more than 3 rows" in r.stderr
+    r = CliRunner().invoke(main, ["query", "--db", empty_db, sql])  # the table stops at 40
+    assert r.stdout.splitlines()[-1] == "... (more than 40 rows; use --max-rows)"
+    assert len(r.stdout.splitlines()) == 2 + 40 + 1
+
+
+def test_query_json_keeps_every_column_of_a_repeated_name(empty_db):
+    sql = "SELECT 1 AS a, 2 AS a, 3 AS a_1, 4 AS a"
+    r = CliRunner().invoke(main, ["query", "--db", empty_db, "--json", sql])
+    assert r.exit_code == 0, r.output
+    # The names DuckDB gives the columns of the same query as a subquery.
+    assert duckdb.sql(f"SELECT * FROM ({sql})").columns == ["a", "a_1", "a_1_1", "a_2"]
+    assert json.loads(r.stdout) == [{"a": 1, "a_1": 2, "a_1_1": 3, "a_2": 4}]

@@ -219,10 +219,23 @@ def json_option(fn):
 def echo_rows(cols, rows, as_json: bool) -> None:
     """The result as a plain table, or as JSON for scripts."""
     if as_json:
-        out = [dict(zip(cols, (_jsonable(v) for v in r), strict=True)) for r in rows]
+        keys = unique_names(cols)
+        out = [dict(zip(keys, (_jsonable(v) for v in r), strict=True)) for r in rows]
         click.echo(json.dumps(out, ensure_ascii=False))
     else:
         click.echo(format_table(cols, rows))
+
+
+def unique_names(cols) -> list[str]:
+    """Column names as JSON keys: a repeated name gets ``_1``, ``_2``, ... (a, a, a_1 -> a,
+    a_1, a_1_1), as DuckDB names the columns of such a subquery, so no value is lost."""
+    out: list[str] = []
+    for c in cols:
+        name, k = c, 1
+        while name in out:
+            name, k = f"{c}_{k}", k + 1
+        out.append(name)
+    return out
 
 
 def _jsonable(v):

@@ -158,16 +158,25 @@ def labels_import(csv_file, db_path, clip_column, label_column, source):
     click.echo(f"source {result.source!r}: {result.imported} labels imported")
 
 
+TABLE_ROWS = 40  # what `query` prints as a table unless --max-rows says otherwise
+
+
 @main.command()
 @click.argument("sql")
 @db_option
-@click.option("--max-rows", default=40, show_default=True, help="Rows to print.")
+@click.option(
+    "--max-rows",
+    type=click.IntRange(0),
+    help="Rows to print (default: 40 in the table, every row with --json).",
+)
 @json_option
 @library_errors
 def query(sql, db_path, max_rows, as_json):
     """Run one SQL statement against the database (read-only) and print the result.
 
-    The connection has every mocapdb UDF registered.
+    The connection has every mocapdb UDF registered. With --json a result cut by --max-rows
+    says so on stderr, and a repeated column name gets a suffix (a, a -> a, a_1) as DuckDB
+    names the columns of such a subquery.
 
     \b
     Example:
@@ -181,10 +190,16 @@ def query(sql, db_path, max_rows, as_json):
         if cur.description is None:
             return
         cols = [d[0] for d in cur.description]
-        rows = cur.fetchmany(max_rows + 1)
-    echo_rows(cols, rows[:max_rows], as_json)
-    if len(rows) > max_rows and not as_json:
-        click.echo(f"... (more than {max_rows} rows; use --max-rows)")
+        # A script reading --json expects the whole result unless it asked for fewer rows.
+        if max_rows is None and as_json:
+            rows, limit = cur.fetchall(), None
+        else:
+            limit = TABLE_ROWS if max_rows is None else max_rows
+            rows = cur.fetchmany(limit + 1)
+    echo_rows(cols, rows[:limit], as_json)
+    if limit is not None and len(rows) > limit:
+        # On stderr under --json, so that stdout stays one JSON document.
+        click.echo(f"... (more than {limit} rows; use --max-rows)", err=as_json)
 
 
 @main.command()
