@@ -114,6 +114,11 @@ BAD = {
     ),
     "empty query": (["query", ""], "the SQL statement is empty"),
     "query that writes": (["query", "DROP TABLE labels"], "read-only"),
+    "two query statements": (
+        ["query", "SELECT 1; SELECT 2"],
+        "expected one SQL statement, got 2 (SELECT, SELECT)",
+    ),
+    "a query of semicolons only": (["query", " ; ; "], "expected one SQL statement, got none"),
     "bad seeds": (["evaluate", "--protocol", "cv5", "--seeds", "a,b"], "comma-separated integers"),
 }
 

@@ -174,9 +174,9 @@ TABLE_ROWS = 40  # what `query` prints as a table unless --max-rows says otherwi
 def query(sql, db_path, max_rows, as_json):
     """Run one SQL statement against the database (read-only) and print the result.
 
-    The connection has every mocapdb UDF registered. With --json a result cut by --max-rows
-    says so on stderr, and a repeated column name gets a suffix (a, a -> a, a_1) as DuckDB
-    names the columns of such a subquery.
+    The connection has every mocapdb UDF registered; more than one statement is refused.
+    With --json a result cut by --max-rows says so on stderr, and a repeated column name
+    gets a suffix (a, a -> a, a_1) as DuckDB names the columns of such a subquery.
 
     \b
     Example:
@@ -186,6 +186,12 @@ def query(sql, db_path, max_rows, as_json):
     if not sql.strip():
         raise click.BadParameter("the SQL statement is empty", param_hint="SQL")
     with open_corpus(db_path, read_only=True) as db:
+        # DuckDB would run every statement and return only the last one's result.
+        statements = db.con.extract_statements(sql)
+        if len(statements) != 1:
+            kinds = ", ".join(st.type.name for st in statements)
+            got = f"{len(statements)} ({kinds}); run them one at a time" if kinds else "none"
+            raise click.BadParameter(f"expected one SQL statement, got {got}", param_hint="SQL")
         cur = db.execute(sql)
         if cur.description is None:
             return
