@@ -508,6 +508,10 @@ class _Parser:
                 frames_line, f"Frames: expected a whole number of frames, got {_short(value)!r}"
             )
         n_frames = int(value)
+        if n_frames == 0:
+            # A clip of no frames has no motion to store, encode or show (and broke every
+            # later stage); refused like an AMC without frames.
+            raise self.fail(frames_line, "no frames: 'Frames: 0', expected at least one frame")
         time_line, value, end = self._keyed(
             lines, "frame time", "'Frame Time: <seconds>' after Frames"
         )

@@ -231,20 +231,21 @@ ROOT a
   }
 }
 MOTION
-Frames: 0
+Frames: 1
 Frame Time: 1
 """
     sk, m = parse(text)
     assert [j.name for j in sk.joints] == ["a", "a_end2", "a_end3", "a_end"]
     assert [j.end_site for j in sk.joints] == [False, True, True, False]
-    assert m.values.shape == (0, 0)
+    assert m.values.shape == (1, 0)
 
 
 @pytest.mark.parametrize("tail", ["\n", "", "\r", "\r\n", "\n\n  \t\n"])
-def test_zero_frames(tail):
+def test_zero_frames_are_refused(tail):
+    # A clip without frames went in and broke every later stage; refused like an AMC's.
     text = GOOD.replace("Frames: 2", "Frames: 0").split("\n1 2 3")[0] + tail
-    sk, m = parse(text)
-    assert m.values.shape == (0, 9) and m.n_frames == 0
+    with pytest.raises(ParseError, match=r"^clip\.bvh:17: no frames: 'Frames: 0', expected at "):
+        parse(text)
 
 
 @pytest.mark.parametrize("tail", ["", "\r", "\r\n", "\n\n", " \t"])
@@ -775,7 +776,7 @@ _STYLES = st.fixed_dictionaries(
 @given(joints=skeletons(), data=st.data(), style=_STYLES, frame_time=st.floats(1e-6, 10.0))
 def test_round_trip(joints, data, style, frame_time):
     n_channels = sum(len(j.channels) for j in joints)
-    n_frames = data.draw(st.integers(0, 5))
+    n_frames = data.draw(st.integers(1, 5))  # (0 frames are refused)
     values = np.array(
         data.draw(
             st.lists(_FLOATS, min_size=n_frames * n_channels, max_size=n_frames * n_channels)
