@@ -208,6 +208,14 @@ def check_fps(value: float) -> float:
     return value
 
 
+def check_corpus(name: str | None) -> str | None:
+    """A corpus name given by the caller (None: from the folders), or ValueError for an empty
+    or blank one: almost surely a mistake (an unset shell variable), not a name to store."""
+    if name is not None and not name.strip():
+        raise ValueError(f"'corpus' must be a non-empty name (got {name!r})")
+    return name
+
+
 def _fps_from_csv(path: Path) -> dict[str, float | ParseError]:
     """clip_id -> fps of a CSV's rows; a number that is not a frame rate (NaN, 0, negative)
     is kept as the error to report for that clip, which then is not ingested."""
@@ -243,6 +251,7 @@ def plan(
     Returns the clips to ingest and, for files that cannot be paired (no skeleton found, a
     clip id seen twice), the errors to report; those files are skipped, the rest go on.
     """
+    check_corpus(corpus)
     files, errors = scan_amc_files(paths)
     rates = {} if fps is not None else read_fps_tables(files)
     sources, seen = [], {}
@@ -266,7 +275,7 @@ def plan(
         folder = os.path.dirname(f)
         if corpus is None and folder not in corpus_in:
             corpus_in[folder] = corpus_of(f)
-        clip_corpus = corpus or corpus_in[folder]
+        clip_corpus = corpus if corpus is not None else corpus_in[folder]
         if format_of(f) == "bvh":
             # A BVH is its own skeleton; its subject and frame rate come from the file.
             rate = fps if fps is not None else rates.get(clip_id)

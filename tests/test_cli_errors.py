@@ -136,6 +136,19 @@ def test_bad_invocation_is_one_clean_line(corpus_db, case):
     assert sum(line.startswith("Error") for line in err) == 1, r.stderr
 
 
+@pytest.mark.parametrize("name", ["", "  "])
+def test_an_empty_corpus_name_is_refused_before_the_database_opens(corpus_db, tmp_path, name):
+    # It crashed in the scan's plan (KeyError) once the database had been created.
+    db = tmp_path / "new.duckdb"
+    files = str(corpus_db["root"] / "data")
+    r = CliRunner().invoke(main, ["ingest", files, "--db", str(db), "--corpus", name])
+    assert r.exit_code == 2 and isinstance(r.exception, SystemExit), repr(r.exception)
+    assert f"Invalid value for --corpus: 'corpus' must be a non-empty name (got {name!r})" in (
+        r.stderr
+    )
+    assert not db.exists()
+
+
 def test_the_labels_survived_every_bad_invocation(corpus_db):
     r = CliRunner().invoke(main, ["query", "--db", corpus_db["db"], "SELECT count(*) FROM labels"])
     assert r.exit_code == 0 and r.output.split("\n")[2].strip() == "3"

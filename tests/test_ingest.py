@@ -195,6 +195,12 @@ def test_explicit_asf_and_fps(tmp_path, dbfile):
     assert row == [("actor", 60.0, "lab", 4)]
 
 
+def test_an_empty_corpus_name_is_refused(corpus, con):
+    with pytest.raises(ValueError, match=r"^'corpus' must be a non-empty name \(got ''\)$"):
+        ingest(con, [corpus], corpus="")
+    assert counts(con) == (0, 0, 0)
+
+
 def test_other_skeleton_for_a_known_subject_is_refused(corpus, dbfile, tmp_path):
     dbfile.parent.mkdir()
     con = mocapdb.connect(dbfile)

@@ -18,27 +18,35 @@ from mocapdb.cli.app import (
     progress_bar,
 )
 from mocapdb.ingest.limits import DEFAULT_LIMITS
-from mocapdb.ingest.scan import check_fps, find_amc_files
+from mocapdb.ingest.scan import check_corpus, check_fps, find_amc_files
 from mocapdb.pipeline.executors import Executor
 from mocapdb.pipeline.export import FORMATS, export_clip
 from mocapdb.pipeline.ingest import ingest as run_ingest
 from mocapdb.pipeline.label_sets import import_labels
 
 
-def _fps_flag(value):
-    if value is None:
-        return None
-    try:
-        return check_fps(value)
-    except ValueError as e:
-        raise click.BadParameter(str(e), param_hint="--fps") from None
+def _checked(check, hint: str):
+    """A click callback running the library's check of an option's value: its ValueError
+    becomes that option's usage error, before the database is opened."""
+
+    def callback(_ctx, _param, value):
+        if value is None:
+            return None
+        try:
+            return check(value)
+        except ValueError as e:
+            raise click.BadParameter(str(e), param_hint=hint) from None
+
+    return callback
 
 
 @main.command()
 @click.argument("paths", nargs=-1, required=True, type=click.Path())
 @db_option
 @click.option(
-    "--corpus", help="Corpus name stored with each clip (default: the folder above amc/)."
+    "--corpus",
+    callback=_checked(check_corpus, "--corpus"),
+    help="Corpus name stored with each clip (default: the folder above amc/).",
 )
 @click.option(
     "--asf",
@@ -48,7 +56,7 @@ def _fps_flag(value):
 @click.option(
     "--fps",
     type=float,
-    callback=lambda _ctx, _param, v: _fps_flag(v),
+    callback=_checked(check_fps, "--fps"),
     help="Frame rate of every clip (default: a clips CSV beside the files, else 120).",
 )
 @click.option(
