@@ -66,25 +66,7 @@ def read_input(path, limits: ReadLimits, what: str, *, gz: bool = False) -> byte
         levels of symbolic links"), not valid gzip, or over ``limits.max_bytes``.
     """
     path = Path(path)
-    try:
-        # O_NONBLOCK: opening a FIFO must not wait for a writer; it is refused below. Checking
-        # the open descriptor, not the name, leaves no gap for the file to be swapped.
-        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
-    except IsADirectoryError:
-        raise ParseError(path, None, f"is a directory, expected {what}") from None
-    except OSError as e:
-        raise ParseError(path, None, f"cannot read file: {e.strerror or e}") from e
-    try:
-        info = os.fstat(fd)
-        if stat.S_ISDIR(info.st_mode):
-            raise ParseError(path, None, f"is a directory, expected {what}")
-        if not stat.S_ISREG(info.st_mode):
-            raise ParseError(path, None, f"not a regular file, expected {what}")
-        os.set_blocking(fd, True)
-        fh = os.fdopen(fd, "rb")  # owns fd from here on
-    except BaseException:
-        os.close(fd)
-        raise
+    fh, info = open_regular(path, what)
     with fh:
         try:
             if gz:
@@ -101,6 +83,31 @@ def read_input(path, limits: ReadLimits, what: str, *, gz: bool = False) -> byte
         except (OSError, EOFError, zlib.error) as e:  # gzip.BadGzipFile is an OSError
             reason = getattr(e, "strerror", None) or e
             raise ParseError(path, None, f"cannot read file: {reason}") from e
+
+
+def open_regular(path, what: str):
+    """(binary file object, its ``os.stat_result``) of the regular file ``path``, or
+    ParseError (without a line) naming ``what`` was expected: a directory, a FIFO, a device
+    or a socket is refused without waiting, and an unreadable file with the OS reason."""
+    try:
+        # O_NONBLOCK: opening a FIFO must not wait for a writer; it is refused below. Checking
+        # the open descriptor, not the name, leaves no gap for the file to be swapped.
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+    except IsADirectoryError:
+        raise ParseError(path, None, f"is a directory, expected {what}") from None
+    except OSError as e:
+        raise ParseError(path, None, f"cannot read file: {e.strerror or e}") from e
+    try:
+        info = os.fstat(fd)
+        if stat.S_ISDIR(info.st_mode):
+            raise ParseError(path, None, f"is a directory, expected {what}")
+        if not stat.S_ISREG(info.st_mode):
+            raise ParseError(path, None, f"not a regular file, expected {what}")
+        os.set_blocking(fd, True)
+        return os.fdopen(fd, "rb"), info  # the file object owns fd from here on
+    except BaseException:
+        os.close(fd)
+        raise
 
 
 def _gunzip(fh, path, max_bytes: int) -> bytes:

@@ -183,6 +183,54 @@ def test_bad_file_is_reported_and_the_rest_goes_in(corpus, dbfile):
     assert_consistent(con)
 
 
+def test_a_named_fifo_is_refused_and_the_rest_goes_in(corpus, dbfile):
+    # Opening a FIFO waits for a writer: the ingest hung. In a subprocess, so that a
+    # regression fails on the timeout instead of hanging the suite.
+    fifo = corpus / "amc" / "07_09.amc"
+    os.mkfifo(fifo)
+    good = corpus / "amc" / "07_01.amc"
+    cmd = [sys.executable, "-m", "mocapdb", "ingest", str(fifo), str(good), "--db", str(dbfile)]
+    done = subprocess.run(
+        [*cmd, "--executor", "serial", "-q"], capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 1, done.stderr
+    assert f"error: {fifo}: not a regular file, expected an AMC file" in done.stderr
+    assert "ingested 1," in done.stdout
+    con = mocapdb.connect(dbfile, read_only=True)
+    assert con.execute("SELECT clip_id FROM clips").fetchall() == [("07_01",)]
+    assert con.execute("SELECT source_path FROM ingest_failures").fetchall() == [(str(fifo),)]
+    con.close()
+
+
+def test_a_worker_refuses_a_file_swapped_for_a_fifo(corpus, tmp_path):
+    """A file the driver saw regular but that is a FIFO by the time a worker hashes it."""
+    import signal
+
+    from mocapdb.ingest.limits import DEFAULT_LIMITS
+    from mocapdb.ingest.scan import plan
+    from mocapdb.pipeline.ingest_tasks import ParseTask, parse_file
+
+    (src,), _ = plan([corpus / "amc" / "07_01.amc"])
+    src.amc.unlink()
+    os.mkfifo(src.amc)
+
+    def waited(*_):
+        raise TimeoutError(f"{src.amc}: opened a FIFO and waited for a writer")
+
+    before = signal.signal(signal.SIGALRM, waited)
+    signal.alarm(20)
+    try:
+        res = parse_file(ParseTask(src, str(tmp_path / "frames"), DEFAULT_LIMITS))
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, before)
+    assert res.error == (
+        str(src.amc),
+        None,
+        "not a regular file, expected a motion or skeleton file",
+    )
+
+
 def test_explicit_asf_and_fps(tmp_path, dbfile):
     dbfile.parent.mkdir()
     asf = write(tmp_path / "actor.asf", asf_text())

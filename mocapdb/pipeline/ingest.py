@@ -19,6 +19,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
+from stat import S_ISREG
 
 from mocapdb.corpus import Corpus
 from mocapdb.errors import ParseError
@@ -186,6 +187,11 @@ class _Run:
             stat = _stat(src.amc)
         except ParseError as err:
             return _Job(src, error=err)
+        if not S_ISREG(stat.st_mode):  # a FIFO named on the command line: opening it waits
+            what = "a BVH" if src.format == "bvh" else "an AMC"
+            return _Job(
+                src, error=ParseError(src.amc, None, f"not a regular file, expected {what} file")
+            )
         if (
             not self.verify
             and old is not None

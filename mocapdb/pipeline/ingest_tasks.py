@@ -22,7 +22,7 @@ from mocapdb.errors import ParseError
 from mocapdb.ingest.amc import Motion, read_amc
 from mocapdb.ingest.asf import Skeleton, read_asf
 from mocapdb.ingest.bvh import read_bvh
-from mocapdb.ingest.limits import ReadLimits
+from mocapdb.ingest.limits import ReadLimits, open_regular
 from mocapdb.ingest.scan import ClipSource, check_fps
 from mocapdb.pipeline.clip_store import (
     bvh_skeleton_rows,
@@ -82,7 +82,7 @@ def parse_file(task: ParseTask) -> Parsed:
     """Hash, read and stage one file (a pure function of its task; runs in any worker)."""
     src, seen = task.src, {}
     try:
-        sha = _hash(src.amc)
+        sha = sha256_of(src.amc)
         if task.refuse:
             raise ParseError(src.amc, None, task.refuse)
         frames_dir = Path(task.frames_dir)
@@ -156,7 +156,7 @@ def _skeleton_rows(subject: str, asf: Path, limits: ReadLimits, stat_key, bone_o
     # Built and the ASF hashed once per worker and subject (a subject's first file, and the
     # driver's new_subject_rows). The rows are never modified, so the cached dicts may be
     # shared.
-    return skeleton_rows(subject, _asf(asf, limits, *stat_key), _hash(asf), bone_order)
+    return skeleton_rows(subject, _asf(asf, limits, *stat_key), sha256_of(asf), bone_order)
 
 
 def _stat_key(path: Path):
@@ -215,14 +215,11 @@ def fps_of_frame_time(frame_time: float) -> float:
 
 
 def sha256_of(path: Path) -> str:
-    with open(path, "rb") as fh:
-        return hashlib.file_digest(fh, "sha256").hexdigest()
-
-
-def _hash(path: Path) -> str:
-    try:
-        return sha256_of(path)
-    except IsADirectoryError:
-        raise ParseError(path, None, "is a directory, expected a file") from None
-    except OSError as e:
-        raise ParseError(path, None, f"cannot read file: {e.strerror or e}") from None
+    """The sha256 of a regular file's bytes, or ParseError (a FIFO is refused, not waited
+    for: the file may have been swapped since the driver checked it)."""
+    fh, _ = open_regular(path, "a motion or skeleton file")
+    with fh:
+        try:
+            return hashlib.file_digest(fh, "sha256").hexdigest()
+        except OSError as e:
+            raise ParseError(path, None, f"cannot read file: {e.strerror or e}") from None
