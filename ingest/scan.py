@@ -12,6 +12,7 @@ import csv
 import math
 import os
 import re
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -245,8 +246,11 @@ def plan(
     asf: Path | None = None,
     fps: float | None = None,
     corpus: str | None = None,
+    paired_before: Callable[[Path], tuple[str, str] | None] | None = None,
 ) -> tuple[list[ClipSource], list[ParseError]]:
-    """Pair every AMC under ``paths`` with its skeleton.
+    """Pair every AMC under ``paths`` with its skeleton: by the naming rules, else ``asf``,
+    else ``paired_before(path)`` (the (subject, ASF path) a stored clip of that file was
+    paired with, or None).
 
     Returns the clips to ingest and, for files that cannot be paired (no skeleton found, a
     clip id seen twice), the errors to report; those files are skipped, the rest go on.
@@ -291,6 +295,10 @@ def plan(
         subject, skeleton, candidates = skeleton_in[key]
         if skeleton is None and given_asf is not None:
             skeleton, subject = given_asf, subject or Path(asf).stem
+        if skeleton is None and paired_before is not None and (before := paired_before(f)):
+            # A file once ingested with --asf keeps that pairing: a later run without it
+            # (`mocapdb run` has no --asf) finds the file unchanged, or re-reads it so.
+            subject, skeleton = before[0], Path(before[1])
         if skeleton is None:
             tried = ", ".join(str(c) for c in candidates) or "no naming rule applies"
             errors.append(

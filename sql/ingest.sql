@@ -29,6 +29,18 @@ DELETE FROM clips WHERE clip_id IN (SELECT clip_id FROM staged_clips);
 INSERT INTO clips BY NAME SELECT *, now()::TIMESTAMP AS ingested_at FROM staged_clips;
 DELETE FROM ingest_failures WHERE source_path IN (SELECT source_path FROM staged_clips);
 
+-- name: stored_pairings -> rows
+-- The path, subject and ASF of every stored AMC clip: how a file was paired when it went in.
+SELECT source_path, subject, asf_path FROM clips WHERE coalesce(format, 'amc') = 'amc';
+
+-- name: failed_paths -> column
+-- The paths whose last ingest failed.
+SELECT source_path FROM ingest_failures;
+
+-- name: clear_failure -> write
+-- A path found unchanged since its clip went in: an older failure of it no longer holds.
+DELETE FROM ingest_failures WHERE source_path = $source_path;
+
 -- name: record_failure -> write
 -- Remember why a path could not be ingested.
 INSERT OR REPLACE INTO ingest_failures VALUES ($source_path, $line, $message, now()::TIMESTAMP);

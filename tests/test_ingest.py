@@ -249,6 +249,27 @@ def test_an_empty_corpus_name_is_refused(corpus, con):
     assert counts(con) == (0, 0, 0)
 
 
+def test_a_file_ingested_with_asf_keeps_its_skeleton_on_later_runs(tmp_path, dbfile):
+    # A later run without --asf (as `mocapdb run` always is) refused the unchanged file
+    # ("no skeleton found") and recorded a failure that an unchanged run then kept.
+    asf = write(tmp_path / "rig" / "02.asf", asf_text())  # where no naming rule looks
+    spec = SkeletonSpec()
+    amc = write(tmp_path / "takes" / "amc" / "02_01.amc", amc_text(spec, random_frames(spec, 4)))
+    con = mocapdb.connect(dbfile)
+    assert ingest(con, [amc], asf=asf).ingested == ["02_01"]
+    r = ingest(con, [amc])
+    assert r.ok and r.unchanged == ["02_01"], r.failed
+    con.q.ingest.record_failure(source_path=str(amc), line=None, message="an older failure")
+    assert ingest(con, [amc], asf=asf).unchanged == ["02_01"]
+    assert con.execute("SELECT count(*) FROM ingest_failures").fetchall() == [(0,)]
+    write(amc, amc_text(spec, random_frames(spec, 6, seed=1)))  # changed: read with that ASF
+    r = ingest(con, [amc])
+    assert r.ok and r.replaced == ["02_01"], r.failed
+    row = con.execute("SELECT subject, asf_path, n_frames FROM clips").fetchall()
+    assert row == [("02", str(asf.resolve()), 6)]
+    assert_consistent(con)
+
+
 def test_other_skeleton_for_a_known_subject_is_refused(corpus, dbfile, tmp_path):
     dbfile.parent.mkdir()
     con = mocapdb.connect(dbfile)

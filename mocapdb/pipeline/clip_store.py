@@ -230,16 +230,17 @@ def commit_batch(
     fps=(),
     file_stats=(),
     failures=(),
+    cleared=(),
 ) -> None:
     """Insert (or replace) clip rows and the rows of new skeletons, forget the labels of
     replaced clips, record new frame rates ((clip_id, fps)) and file stats ((clip_id, size,
-    mtime_ns, inode)) of unchanged files, and failures ((path, line, message)): one
-    transaction.
+    mtime_ns, inode)) of unchanged files, failures ((path, line, message)), and forget the
+    failures of ``cleared`` paths (unchanged files): one transaction.
 
     Each clip's frames file is already in place, so every clip is whole or absent whatever
     instant the process dies at. Batching keeps DuckDB's per-statement cost off each clip.
     """
-    if not (clips or fps or file_stats or failures):
+    if not (clips or fps or file_stats or failures or cleared):
         return
     staged = {}
     if clips:
@@ -263,6 +264,8 @@ def commit_batch(
             q.set_file_stats(clip_id=clip_id, size=size, mtime_ns=mtime_ns, inode=inode)
         for path, line, message in failures:
             q.record_failure(source_path=path, line=line, message=message)
+        for path in cleared:
+            q.clear_failure(source_path=path)
 
 
 def sweep_orphans(corpus: Corpus) -> set[str]:

@@ -17,6 +17,7 @@ the scan's plan, so the files of a run are independent tasks.)
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass, field
 from pathlib import Path
 from stat import S_ISREG
@@ -118,7 +119,18 @@ def ingest(
     """
     report = IngestReport()
     present = sweep_orphans(db)
-    sources, errors = plan(paths, asf=Path(asf) if asf else None, fps=fps, corpus=corpus)
+
+    @functools.cache
+    def stored_pairings() -> dict:  # read only if some file is not paired otherwise
+        return {path: (subject, skel) for path, subject, skel in db.q.ingest.stored_pairings()}
+
+    sources, errors = plan(
+        paths,
+        asf=Path(asf) if asf else None,
+        fps=fps,
+        corpus=corpus,
+        paired_before=lambda f: stored_pairings().get(str(f)),
+    )
     if errors:
         commit_batch(db, [], [], failures=[(e.path, e.line, e.reason) for e in errors])
         report.failed += [(e.path, e.line, e.reason) for e in errors]
@@ -155,6 +167,7 @@ class _Run:
         self.known = {r[0]: _Known(*r[1:]) for r in db.q.ingest.clip_state()}
         self.subjects = {s: Subject(h, tuple(o), f) for s, h, o, f in db.q.ingest.stored_subjects()}
         self.rows_asked: set[str] = set()  # new subjects whose first file returns its rows
+        self.failed_paths = set(db.q.ingest.failed_paths())  # (few: cleared as files go in)
 
     def run(self, sources: list[ClipSource], executor: Executor) -> None:
         jobs = [self._job(src) for src in sources]
@@ -289,6 +302,8 @@ class _Run:
             out.fps.append((src.clip_id, src.fps))
         if stat is not None:
             out.file_stats.append((src.clip_id, *_stat_key(stat)))
+        if str(src.amc) in self.failed_paths:  # e.g. a run that could not pair it
+            out.cleared.append(str(src.amc))
         out.done.append((self.report.unchanged, src.clip_id, 0))
 
     def _commit(self, out: _Out) -> None:
@@ -300,6 +315,7 @@ class _Run:
             fps=out.fps,
             file_stats=out.file_stats,
             failures=out.failures,
+            cleared=out.cleared,
         )
         for f in out.obsolete:
             f.unlink(missing_ok=True)  # a replaced clip's old file, invisible since the commit
@@ -320,6 +336,7 @@ class _Out:
     fps: list = field(default_factory=list)
     file_stats: list = field(default_factory=list)
     failures: list = field(default_factory=list)
+    cleared: list = field(default_factory=list)  # paths whose stored failure no longer holds
     done: list = field(default_factory=list)
 
     def fail(self, path, line, message) -> None:
