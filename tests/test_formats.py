@@ -380,6 +380,9 @@ def test_clips_a_model_or_codebook_cannot_read_are_skipped_by_name(mixed_db, dat
         assert "41 clips (01_01.bvh, 01_08.bvh, 01_14.bvh and 38 more): they are of " in (
             report.summary()
         )
+        # A BVH clip's id ends in .bvh: it was taken for a missing file ("cannot read").
+        with pytest.raises(mocapdb.MocapdbError, match="clip '02_01.bvh' has no motion string"):
+            similar(con, "02_01.bvh", codebook_id="bones", level=6)
     finally:
         con.close()
 

@@ -383,6 +383,11 @@ def test_labels_import_replace_and_unknown(corpus, dbfile, tmp_path):
     write(csv, "clip_id,move\n07_03,walk\n07_03,run\n")
     with pytest.raises(mocapdb.MocapdbError, match="more than one label"):
         import_labels(con, csv, label_column="move")
+    # A class named "unknown" could not be told from the open-set decision of that name.
+    write(csv, "clip_id,move\n07_03,walk\n07_01,unknown\n")
+    with pytest.raises(mocapdb.MocapdbError, match="clip '07_01' is labelled 'unknown'"):
+        import_labels(con, csv, label_column="move", source="other")
+    assert con.execute("SELECT count(*) FROM labels").fetchall() == [(2,)]
 
 
 def test_real_labels(real_db, data_dir, tmp_path):

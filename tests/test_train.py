@@ -187,6 +187,12 @@ def test_clip_vectors_rank_like_the_model_and_in_plain_sql(trained, data_dir):
         assert mine[0].clip_id == "02_01" and mine[0].affinity == pytest.approx(1.0, abs=1e-5)
         with pytest.raises(MocapdbError, match="neither a clip"):
             similar_by_model(con, "cmu-model", "no_such_clip")
+        unlabelled = con.execute(
+            "SELECT max(clip_id) FROM clips WHERE clip_id NOT IN "
+            "(SELECT clip_id FROM clip_vectors WHERE model = 'cmu-model')"
+        ).fetchone()[0]
+        with pytest.raises(MocapdbError, match=f"clip '{unlabelled}' has no clip vector"):
+            similar_by_model(con, "cmu-model", unlabelled)
     finally:
         con.close()
     plain = duckdb.connect(str(db), read_only=True)

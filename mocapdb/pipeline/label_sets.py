@@ -5,8 +5,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+import pyarrow.compute as pc
+
 from mocapdb.corpus import Corpus
 from mocapdb.errors import MocapdbError
+from mocapdb.models.decision import UNKNOWN
 
 
 @dataclass(frozen=True)
@@ -45,6 +48,13 @@ def import_labels(
     staged = corpus.q.labels.read_labels.format(
         clip_column=_ident(clip_column), label_column=_ident(label_column)
     )(path=str(csv_path))
+    reserved = pc.equal(staged.column("label"), UNKNOWN)
+    if pc.any(reserved).as_py():
+        clip = staged.filter(reserved).column("clip_id")[0].as_py()
+        raise MocapdbError(
+            f"{csv_path}: clip {clip!r} is labelled {UNKNOWN!r}, the decision predictions "
+            "give a clip unlike every class: name that class otherwise"
+        )
     with corpus.staged(staged_labels=staged):
         dup = corpus.q.labels.conflicting_labels()
         if dup:

@@ -104,13 +104,24 @@ def _refuse_other_rig(corpus: Corpus, query, query_file: QueryFile, training_cli
     if query_file.layout_key not in layouts_of(corpus, training_clips):
         raise ModelError(
             f"{query}: {what} was trained on other skeletons than this file's: its per-bone "
-            "features cannot read it (rank with a model trained with --representation "
-            "portable, or its ':strings' codebook)"
+            "features cannot read it (a model trained with --representation portable, and "
+            "that model's ':strings' codebook, read any rig)"
         )
 
 
 def is_file_query(query) -> bool:
     return format_of(Path(str(query))) is not None or Path(str(query)).exists()
+
+
+def _stored_without(corpus: Corpus, query, what: str) -> MocapdbError | None:
+    """The error for a clip of the corpus that has no ``what`` to rank by (checked before a
+    query is taken for a file: a BVH clip's id ends in .bvh), else None."""
+    if not isinstance(query, str) or not corpus.q.corpus.clip_files(clip_ids=[query]):
+        return None
+    return MocapdbError(
+        f"clip {query!r} has no {what} (clips of a rig it cannot read have none; see "
+        "`mocapdb encode` and `mocapdb label`)"
+    )
 
 
 def _not_found(query) -> MocapdbError:
@@ -203,6 +214,8 @@ def similar(
     ids, strings = corpus_strings(corpus, codebook_id, level)
     if isinstance(query, str) and query in ids:
         q, skip = strings[ids.index(query)], query
+    elif e := _stored_without(corpus, query, f"motion string of {codebook_id!r} at level {level}"):
+        raise e
     elif is_file_query(query):
         q, skip = string_of_file(corpus, codebook_id, level, query, asf), None
     else:
@@ -305,6 +318,8 @@ def similar_by_model(corpus: Corpus, model: str, query, *, k: int = 10, asf=None
     vectors = values.reshape(len(ids), -1)
     if query in ids:
         q, skip = vectors[ids.index(query)], query
+    elif e := _stored_without(corpus, query, f"clip vector of model {model!r}"):
+        raise e
     elif is_file_query(query):
         qf = read_query_file(query, asf)
         if base_representation(row) != "portable":
@@ -390,6 +405,8 @@ def find_subclips(
                 )
             sym = query_from_frames(sym, starts, lengths, first, last)
         exclude = str(query)
+    elif e := _stored_without(corpus, query, f"motion string of {codebook_id!r} at level {level}"):
+        raise e
     elif is_file_query(query):
         sym, exclude = string_of_file(corpus, codebook_id, level, query, asf), None
     else:
