@@ -202,6 +202,14 @@ def test_a_clip_id_taken_by_another_path_is_refused_unless_replace(tmp_path):
     assert con.execute("SELECT n_frames FROM clips").fetchall() == [(6,)]
     # The label named the other motion: it does not outlive it.
     assert con.execute("SELECT count(*) FROM labels").fetchall() == [(0,)]
+    import_labels(con, write(tmp_path / "l.csv", "clip_id,class\n05_01,run\n"))
+    con.close()
+    # The same file moved to another folder replaces the clip and keeps its label.
+    shutil.copytree(b, tmp_path / "moved")
+    r = runner.invoke(main, ["ingest", str(tmp_path / "moved"), "--db", db, "--replace"])
+    assert r.exit_code == 0 and "replaced 1" in r.output
+    con = mocapdb.connect(db)
+    assert con.execute("SELECT label FROM labels").fetchall() == [("run",)]
     con.close()
 
 

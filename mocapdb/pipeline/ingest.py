@@ -285,7 +285,9 @@ class _Run:
         out.clips.append(clip)
         if res.skeleton is not None:
             out.skeletons.append(res.skeleton)
-        if old is not None and old.source_path != str(src.amc):
+        # A different motion under the clip id loses the labels that named the old one; the
+        # same bytes from another path (a moved folder) keep them.
+        if old is not None and old.source_path != str(src.amc) and old.sha256 != res.sha256:
             out.forget_labels.append(src.clip_id)
         if old is not None and old.frames_file != relpath:
             out.obsolete.append(self.root / old.frames_file)
