@@ -60,7 +60,7 @@ def folds(
         if not test.any() or test.all():
             raise ValueError(
                 f"'test_subjects' {list(test_subjects)} must split the clips "
-                f"(subjects present: {sorted(set(subjects))})"
+                f"(subjects present: {', '.join(sorted(set(map(str, subjects))))})"
             )
         if protocol == "xsub":
             return [Fold("xsub", np.flatnonzero(~test), np.flatnonzero(test))]

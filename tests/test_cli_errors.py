@@ -113,6 +113,7 @@ BAD = {
         "cannot write /nonexistent/x.png",
     ),
     "empty query": (["query", ""], "the SQL statement is empty"),
+    "an empty clip list": (["label", "--model", "x", "--clips", ""], "at least one clip id"),
     "query that writes": (["query", "DROP TABLE labels"], "read-only"),
     "two query statements": (
         ["query", "SELECT 1; SELECT 2"],

@@ -143,7 +143,11 @@ def clip_options(fn):
 
     @functools.wraps(fn)
     def wrapper(*args, clips, sel_corpus, subject, label, clips_query, **kwargs):
-        ids = tuple(c.strip() for c in clips.split(",") if c.strip()) if clips else None
+        ids = None if clips is None else tuple(c.strip() for c in clips.split(",") if c.strip())
+        if ids == ():  # `--clips ""` (an empty variable in a script) is not "every clip"
+            raise click.BadParameter(
+                "expected at least one clip id (got none)", param_hint="--clips"
+            )
         selection = ClipSelection(ids, sel_corpus, subject, label, clips_query)
         return fn(*args, selection=selection, **kwargs)
 
