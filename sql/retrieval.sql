@@ -49,3 +49,17 @@ SELECT clip_id, vector FROM clip_vectors WHERE model = $model ORDER BY clip_id;
 -- One clip's full-body motion string at one level, with its runs.
 SELECT symbols, run_starts, run_lengths FROM motion_strings
 WHERE clip_id = $clip_id AND codebook_id = $codebook_id AND level = $level AND part = 'full';
+
+-- name: subclip_index_stale -> value
+-- Whether a codebook level's stored sub-clip index no longer holds the clips' strings: a
+-- clip with a string re-ingested (replaced) since the build, or a different number of
+-- clips with strings (new ones encoded, replaced ones not yet).
+SELECT EXISTS (
+        SELECT 1 FROM clips c JOIN motion_strings m USING (clip_id)
+        WHERE m.codebook_id = $codebook_id AND m.level = $level AND m.part = 'full'
+          AND c.ingested_at > (SELECT max(built_at) FROM subclip_index
+                               WHERE codebook_id = $codebook_id AND level = $level))
+    OR (SELECT count(*) FROM motion_strings
+        WHERE codebook_id = $codebook_id AND level = $level AND part = 'full')
+       <> (SELECT coalesce(max(len(texts)), 0) FROM subclip_index
+           WHERE codebook_id = $codebook_id AND level = $level AND name = 'clip_ids');

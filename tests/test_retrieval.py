@@ -154,3 +154,32 @@ def test_cli_subclip(db, data_dir):
     )
     assert r.exit_code == 0, r.output
     assert "09_06" in r.output  # the file is the corpus clip 09_06: it matches itself
+
+
+def test_a_replaced_clip_is_not_found_in_its_old_frames(tmp_path):
+    """After `ingest --replace` (or a changed file) and its encoding, the stored sub-clip
+    index still ranked the clip's old frames (ranges past its new end); a writer rebuilds
+    an index whose clips changed since it was built."""
+    from factories import write_clip
+
+    from mocapdb.pipeline.ingest import ingest
+    from mocapdb.pipeline.search import find_subclips
+
+    src = tmp_path / "src"
+    for k in range(3):
+        write_clip(src, f"05_0{k + 1}", n_frames=60, seed=k)
+    con = mocapdb.connect(tmp_path / "m.duckdb")
+    try:
+        assert ingest(con, [src]).ok
+        fit_codebooks(con, "cb", FitParams(parts=("full",), depth=6, n_iter=3))
+        encode_clips(con, "cb", string_levels=[6], histogram_levels=[1])
+        long_hits = find_subclips(con, "05_01", level=6, codebook_id="cb", min_length=1)
+        assert max(h.last_frame for h in long_hits if h.clip_id == "05_02") > 20
+        write_clip(src, "05_02", n_frames=20, seed=7)  # the file changes: a shorter take
+        assert ingest(con, [src]).replaced == ["05_02"]
+        encode_clips(con, "cb", string_levels=[6], histogram_levels=[1], only_new=True)
+        hits = find_subclips(con, "05_01", level=6, codebook_id="cb", min_length=1)
+        assert all(h.last_frame <= 20 for h in hits if h.clip_id == "05_02")
+        assert not con.q.retrieval.subclip_index_stale(codebook_id="cb", level=6)
+    finally:
+        con.close()

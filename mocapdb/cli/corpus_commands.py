@@ -89,9 +89,9 @@ def _checked(check, hint: str):
 def ingest(paths, db_path, corpus, asf, fps, replace, verify, max_mb, max_frames, executor, quiet):
     """Ingest AMC files (and their ASF skeletons) and BVH files into the database.
 
-    Folders are walked for *.amc, *.amc.gz, *.bvh and *.bvh.gz. Each clip goes in whole or not at all;
-    unchanged files are skipped, changed ones replace their clip, bad ones are reported
-    (path:line: reason) and the rest still go in. Exits 1 if any file failed.
+    Folders are walked for *.amc, *.amc.gz, *.bvh and *.bvh.gz. Each clip goes in whole
+    or not at all; unchanged files are skipped, changed ones replace their clip, bad ones
+    are reported (path:line: reason) and the rest still go in. Exits 1 if any file failed.
 
     \b
     Example:

@@ -367,8 +367,13 @@ def build_index(corpus: Corpus, codebook_id: str, level: int = DEFAULT_LEVEL) ->
 
 
 def load_index(corpus: Corpus, codebook_id: str, level: int = DEFAULT_LEVEL) -> SubclipIndex:
-    """The stored index of a codebook level, built (and stored) first if there is none."""
+    """The stored index of a codebook level, built (and stored) first if there is none, or
+    again if clips changed since (a writer only: a reader uses what is stored)."""
     index = stored.load_index(corpus.con, codebook_id, level)
+    if index is not None and not corpus.read_only:
+        # After an ingest --replace, the old index still ranked the clip's old frames.
+        if corpus.q.retrieval.subclip_index_stale(codebook_id=codebook_id, level=level):
+            index = None
     if index is None:
         if corpus.read_only:
             stored.index_stamp(corpus.con, codebook_id, level)  # raises: none was built
