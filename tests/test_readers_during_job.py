@@ -172,7 +172,7 @@ def test_training_reads_its_clips_and_writes_its_file_with_the_database_closed(
     from conftest import copy_db
 
     from mocapdb import artifacts
-    from mocapdb.pipeline import frames
+    from mocapdb.pipeline import dataset, frames
     from mocapdb.pipeline.codebooks import FitParams, fit_codebooks
     from mocapdb.pipeline.label_sets import import_labels
     from mocapdb.pipeline.train import train_model
@@ -201,6 +201,7 @@ def test_training_reads_its_clips_and_writes_its_file_with_the_database_closed(
 
     real_read_frames = frames.read_frames
     monkeypatch.setattr(frames, "read_frames", read_frames)
+    monkeypatch.setattr(dataset, "read_frames", read_frames)  # a training set's reader
     monkeypatch.setattr(artifacts, "save", probed("model file", artifacts.save))
     con = mocapdb.connect(db)
     try:
