@@ -9,6 +9,7 @@ clips CSV (columns ``clip_id`` and ``fps``) found beside the files, else 120.
 from __future__ import annotations
 
 import csv
+import io
 import math
 import os
 import re
@@ -17,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mocapdb.errors import ParseError
+from mocapdb.ingest.limits import open_regular
 
 DEFAULT_FPS = 120.0
 MAX_FPS = 100_000.0  # beyond any capture system; a typo, not a rate
@@ -221,7 +223,12 @@ def _fps_from_csv(path: Path) -> dict[str, float | ParseError]:
     """clip_id -> fps of a CSV's rows; a number that is not a frame rate (NaN, 0, negative)
     is kept as the error to report for that clip, which then is not ingested."""
     try:
-        with open(path, newline="", encoding="utf-8-sig", errors="replace") as fh:
+        # Not open(): a FIFO named *.csv beside the motion files would wait for a writer.
+        raw, _ = open_regular(path, "a CSV file")
+    except ParseError:
+        return {}  # not a file that can be a frame-rate table
+    try:
+        with io.TextIOWrapper(raw, newline="", encoding="utf-8-sig", errors="replace") as fh:
             reader = csv.DictReader(fh)
             if not reader.fieldnames or not {"clip_id", "fps"} <= set(reader.fieldnames):
                 return {}

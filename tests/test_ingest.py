@@ -202,6 +202,18 @@ def test_a_named_fifo_is_refused_and_the_rest_goes_in(corpus, dbfile):
     con.close()
 
 
+def test_a_fifo_named_like_a_frame_rate_table_is_not_read(corpus, dbfile):
+    # The frame-rate lookup opened every *.csv beside the motion files: a FIFO so named hung
+    # the ingest. In a subprocess with a timeout, as above.
+    os.mkfifo(corpus / "amc" / "rates.csv")
+    good = corpus / "amc" / "07_01.amc"
+    cmd = [sys.executable, "-m", "mocapdb", "ingest", str(good), "--db", str(dbfile), "-q"]
+    done = subprocess.run(
+        [*cmd, "--executor", "serial"], capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 0 and "ingested 1," in done.stdout, done.stderr
+
+
 def test_a_worker_refuses_a_file_swapped_for_a_fifo(corpus, tmp_path):
     """A file the driver saw regular but that is a FIFO by the time a worker hashes it."""
     import signal
