@@ -714,7 +714,9 @@ def test_large_runs_take_linear_time(text, match):
     else:
         with pytest.raises(ParseError, match=match):
             parse(data)
-    assert time.perf_counter() - t < 1.0
+    # Linear: about 0.1-0.8 s for these 10 MB runs; quadratic would take hours. The margin is
+    # for a machine whose other core is busy (0.75 s became 1.02 s under a full suite's load).
+    assert time.perf_counter() - t < 3.0
 
 
 # -- properties --------------------------------------------------------------------------
