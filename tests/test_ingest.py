@@ -457,3 +457,21 @@ def test_a_folder_scan_finds_motion_files_in_path_order_and_reports_what_it_cann
         f"{top / 'locked'}: cannot list folder: Permission denied",
         f"{top / 'loop.amc'}: cannot read file: Too many levels of symbolic links",
     ]
+
+
+def test_a_bvh_without_channels_fails_alone(tmp_path, dbfile):
+    """A hierarchy that moves no joint parses (an (n, 0) motion), but as a clip its empty
+    pose lists made DuckDB refuse the batch's frames ('list_size needs to be a strict
+    positive integer'), with no file named. It is that file's failure; the rest go in."""
+    from test_bvh import GOOD
+
+    still = "HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0 0\n  CHANNELS 0\n  End Site\n  {\n"
+    still += "    OFFSET 0 5 0\n  }\n}\nMOTION\nFrames: 3\nFrame Time: 0.04\n\n\n\n"
+    bad, good = write(tmp_path / "still.bvh", still), write(tmp_path / "good.bvh", GOOD)
+    con = mocapdb.connect(dbfile)
+    try:
+        r = ingest(con, [bad, good])
+        assert r.ingested == ["good.bvh"]
+        assert r.failed == [(str(bad), None, "no channels: the hierarchy moves no joint")]
+    finally:
+        con.close()

@@ -172,6 +172,10 @@ def _read_bvh(src: ClipSource, sha: str, limits: ReadLimits):
     skeleton, what was seen) of a BVH file: the hierarchy is the skeleton, keyed by its
     hash; the driver keeps the rows only for a subject it does not have yet."""
     skeleton, bvh = read_bvh(src.amc, max_bytes=limits.max_bytes)
+    if not bvh.values.shape[1]:
+        # The reader parses such a file; as a clip it is no motion (the frames table's
+        # pose lists would be empty, which DuckDB refuses, failing the whole batch).
+        raise ParseError(src.amc, None, "no channels: the hierarchy moves no joint")
     if bvh.n_frames > limits.max_frames:
         raise ParseError(
             src.amc, None, f"more than {limits.max_frames} frames (ReadLimits.max_frames)"
