@@ -30,7 +30,7 @@ from mocapdb.errors import ParseError
 
 from .asf import Skeleton
 from .limits import DEFAULT_LIMITS, ReadLimits, excerpt, read_input
-from .numbers import parse_fields, parse_floats
+from .numbers import MAX_ABS_VALUE, parse_fields, parse_floats, usable
 
 _SPACE = 32
 _PAD = 16  # bone names longer than this are not supported (CMU's longest has 9 bytes)
@@ -264,11 +264,14 @@ class _AmcParser:
         if values is None:
             numeric = np.flatnonzero(numeric_tok)
             self._raise_bad_number(body, ends, numeric, first_tok, line_no)
-        bad = ~np.isfinite(values)
+        bad = ~usable(values)
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
             line = np.searchsorted(np.cumsum(n_vals), i, side="right")
-            raise self.fail(line_no[line], f"value {values[i]} is not a finite number")
+            raise self.fail(
+                line_no[line],
+                f"value {values[i]} is not a finite number of magnitude <= {MAX_ABS_VALUE:g}",
+            )
 
         self._check_frame_numbers(values, is_frame, n_vals, line_no)
         order = self._layout(bone_order, bone_ids, is_bone, frame_of_line, names)
@@ -586,7 +589,7 @@ def _read_repeated_frames(parser: _AmcParser, offset: int, bone_order):
     if not np.array_equal(values[:, template.frame_field], np.arange(1, n_frames + 1)):
         return None
     out = np.take(values, template.columns, axis=1)
-    if not np.isfinite(out).all():
+    if not usable(out).all():
         return None
     return out, template.order
 

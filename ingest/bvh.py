@@ -40,7 +40,7 @@ import numpy as np
 
 from mocapdb.errors import ParseError
 
-from .numbers import parse_floats
+from .numbers import MAX_ABS_VALUE, parse_floats, usable
 
 CHANNEL_NAMES = ("Xposition", "Yposition", "Zposition", "Xrotation", "Yrotation", "Zrotation")
 _CANONICAL = {c.lower(): c for c in CHANNEL_NAMES}
@@ -579,11 +579,15 @@ class _Parser:
             raise self.fail(
                 frames_line, f"'Frames:' declares {n_frames} frames, but the file has {has}"
             )
-        finite = np.isfinite(values)
+        finite = usable(values)
         if not finite.all():
             t = int(np.argmin(finite))
             line, what = body.where(t)
-            raise self.fail(line, f"{what}: {_short(body.token(t))!r} is not a finite number")
+            raise self.fail(
+                line,
+                f"{what}: {_short(body.token(t))!r} is not a finite number of magnitude "
+                f"<= {MAX_ABS_VALUE:g}",
+            )
         return values.reshape(n_frames, n_channels)
 
 

@@ -20,6 +20,16 @@ import pyarrow.compute as pc
 
 _ZERO, _MINUS = ord("0"), ord("-")
 
+# The largest magnitude a pose value (degrees, or length units) may have. Finite but huge
+# values (1e308) used to ingest and then overflow the float32 features and the viewer's
+# frame bounds; a billion degrees or length units is far beyond any capture.
+MAX_ABS_VALUE = 1e9
+
+
+def usable(values: np.ndarray) -> np.ndarray:
+    """Elementwise: finite and at most :data:`MAX_ABS_VALUE` in magnitude (NaN: False)."""
+    return np.abs(values) <= MAX_ABS_VALUE
+
 
 def parse_floats(text: np.ndarray, ends: np.ndarray) -> np.ndarray | None:
     """Parse the numbers of ``text`` that end at ``ends``.

@@ -13,7 +13,7 @@ from mocapdb.errors import ParseError
 from mocapdb.ingest import amc as amc_module
 from mocapdb.ingest.amc import parse_amc, read_amc
 from mocapdb.ingest.asf import read_asf
-from mocapdb.ingest.numbers import parse_fields, parse_floats
+from mocapdb.ingest.numbers import MAX_ABS_VALUE, parse_fields, parse_floats
 
 SPEC = SkeletonSpec()
 
@@ -136,9 +136,7 @@ def test_round_trip(skeleton, n, seed, crlf, shuffle):
 
 @settings(max_examples=30, deadline=None)
 @given(
-    values=st.lists(
-        st.floats(allow_nan=False, allow_infinity=False, width=64), min_size=62, max_size=62
-    )
+    values=st.lists(st.floats(-MAX_ABS_VALUE, MAX_ABS_VALUE, width=64), min_size=62, max_size=62)
 )
 def test_any_double_round_trips_exactly(values):
     sk = _small_skeleton_cache()

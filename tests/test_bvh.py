@@ -16,6 +16,7 @@ from hypothesis import strategies as st
 from mocapdb.errors import ParseError
 from mocapdb.ingest import bvh as bvh_module
 from mocapdb.ingest.bvh import CHANNEL_NAMES, BvhJoint, parse_bvh, read_bvh
+from mocapdb.ingest.numbers import MAX_ABS_VALUE
 
 # -- a small writer ----------------------------------------------------------------------
 
@@ -607,6 +608,11 @@ BAD = [
     ("inf value", GOOD.replace("9 8 7 6", "9 8 7 -inf"), r"'-inf' is not a finite number"),
     ("overflow value", GOOD.replace("9 8 7 6", "9 8 7 1e400"), r"'1e400' is not a finite number"),
     (
+        "huge value",
+        GOOD.replace("9 8 7 6", "9 8 7 1e308"),
+        r"'1e308' is not a finite number of magnitude <= 1e\+09",
+    ),
+    (
         "too few values",
         GOOD.replace("3 2 1\n", "3 2\n"),
         r"^clip\.bvh:20: frame 2: 8 values, expected 9 \(one per channel of the hierarchy\)",
@@ -727,7 +733,7 @@ _NAMES = st.text(alphabet="abcXYZ019_:.- ", min_size=1, max_size=12).filter(
 _CHANNELS = st.permutations(CHANNEL_NAMES).flatmap(
     lambda p: st.integers(0, 6).map(lambda k: tuple(p[:k]))
 )
-_FLOATS = st.floats(allow_nan=False, allow_infinity=False, width=64)
+_FLOATS = st.floats(-MAX_ABS_VALUE, MAX_ABS_VALUE, width=64)
 
 
 @st.composite

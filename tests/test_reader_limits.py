@@ -613,14 +613,18 @@ def test_radians_too_large_for_degrees(tmp_path):
 
 
 @pytest.mark.parametrize(
-    "token", ["nan", "NaN", "-nan", "inf", "-Infinity", "1e999", "-1e400", "9" * 400]
+    "token",
+    ["nan", "NaN", "-nan", "inf", "-Infinity", "1e999", "-1e400", "9" * 400, "1e308", "-2e9"],
 )
 @pytest.mark.parametrize("frame", [1, 3])
 def test_non_finite_amc_values_are_refused_with_their_line(skeleton, token, frame):
+    # Finite but huge values (1e308) ingested, then overflowed the float32 features.
     lines = amc_text(SPEC, random_frames(SPEC, 3, 0)).split("\n")
     i = [k for k, ln in enumerate(lines) if ln.startswith("ltibia")][frame - 1]
     lines[i] = "ltibia " + token
     with pytest.raises(
-        ParseError, match=rf"^c\.amc:{i + 1}: value -?(nan|inf) is not a finite number$"
+        ParseError,
+        match=rf"^c\.amc:{i + 1}: value -?(nan|inf|1e\+308|2000000000\.0) is not a finite "
+        r"number of magnitude <= 1e\+09$",
     ):
         parse_amc("\n".join(lines).encode(), skeleton, path="c.amc")
