@@ -114,6 +114,10 @@ BAD = {
     ),
     "empty query": (["query", ""], "the SQL statement is empty"),
     "an empty clip list": (["label", "--model", "x", "--clips", ""], "at least one clip id"),
+    "a scheduler without dask": (
+        ["label", "--model", "x", "--executor", "serial", "--scheduler", "tcp://127.0.0.1:1"],
+        "is a Dask scheduler's address: use --executor dask",
+    ),
     "query that writes": (["query", "DROP TABLE labels"], "read-only"),
     "two query statements": (
         ["query", "SELECT 1; SELECT 2"],

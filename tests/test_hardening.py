@@ -367,3 +367,22 @@ def test_limits_are_configurable_from_the_command_line(tmp_path):
     r = CliRunner().invoke(main, ["ingest", str(data), "--db", db, "--max-frames", "10"])
     assert r.exit_code == 1 and "more than 10 frames" in r.output, r.output
     assert "ingested 1," in r.output  # the other file of the batch still went in
+
+
+def test_a_moved_file_takes_its_clip_over_without_replace(tmp_path):
+    """A file moved to another folder (the old path gone) failed every later run with "clip
+    id ... is already the clip of <a path that no longer exists> ... pass --replace", which
+    `mocapdb run` does not have. The new path takes the clip over, labels kept."""
+    src, db = tmp_path / "src", tmp_path / "m.duckdb"
+    _one_clip_database(src, db)
+    con = mocapdb.connect(db)
+    import_labels(con, write(tmp_path / "l.csv", "clip_id,class\n05_01,walk\n"))
+    moved = tmp_path / "moved"
+    shutil.move(src, moved)
+    r = ingest(con, [moved])
+    assert r.ok and r.replaced == ["05_01"], r.failed
+    assert con.execute("SELECT source_path FROM clips").fetchall() == [
+        (str(moved / "amc" / "05_01.amc"),)
+    ]
+    assert con.execute("SELECT label FROM labels").fetchall() == [("walk",)]
+    con.close()

@@ -14,6 +14,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 from linked_corpus import LABELLED, job_command, linked_corpus
@@ -102,4 +103,42 @@ def test_kill_of_the_driver_then_of_a_worker_then_a_run_that_finishes(data_dir, 
     assert state(db) == (n, n, 0, len(LONG), 0, 0)
     con = mocapdb.connect(db, read_only=True)
     assert con.execute("SELECT count(*) FROM predictions").fetchone() == (n,)
+    con.close()
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("group", [True, False], ids=["ctrl-c", "driver only"])
+def test_ctrl_c_of_an_ingest_on_a_pool_ends_it_and_its_workers(data_dir, tmp_path, seed, group):
+    """SIGINT to the process group (Ctrl-C) or to the driver alone (timeout -s INT): the
+    driver sometimes waited for ever at exit for idle workers (2 runs in 45). Workers leave
+    SIGINT to the driver, which ends them on its way out."""
+    db = tmp_path / "m.duckdb"
+    cmd = [sys.executable, "-m", "mocapdb", "ingest", str(data_dir / "hdm05"), "--db", str(db)]
+    proc = subprocess.Popen(
+        [*cmd, "--workers", "2", "-q"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,  # its own process group, as a terminal's foreground job
+    )
+    try:
+        deadline = time.monotonic() + 120
+        while len(worker_pids(proc.pid)) < 2 and proc.poll() is None:
+            assert time.monotonic() < deadline, "the pool never started"
+            time.sleep(0.05)
+        workers = worker_pids(proc.pid)
+        time.sleep(random.Random(seed).uniform(0, 1.5))
+        (os.killpg if group else os.kill)(proc.pid, signal.SIGINT)
+        rc = proc.wait(timeout=60)  # a hang fails here
+        err = proc.stderr.read()
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert rc != 0, err
+    gone = time.monotonic() + 10  # the pool's shutdown, or the exit-with-driver watch
+    while [p for p in workers if Path(f"/proc/{p}").exists()] and time.monotonic() < gone:
+        time.sleep(0.1)
+    assert not [p for p in workers if Path(f"/proc/{p}").exists()], "orphan workers"
+    con = mocapdb.connect(db, read_only=True)
     con.close()

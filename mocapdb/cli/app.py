@@ -163,7 +163,10 @@ def executor_options(fn):
     @functools.wraps(fn)
     def wrapper(*args, executor_kind, workers, scheduler, **kwargs):
         kind = "dask" if scheduler and executor_kind == "processes" else executor_kind
-        spec = ExecutorSpec(kind, workers, scheduler)
+        try:
+            spec = ExecutorSpec(kind, workers, scheduler)
+        except MocapdbError as e:  # e.g. --executor serial --scheduler ADDR
+            raise click.UsageError(str(e)) from None
         return fn(*args, executor=spec, **kwargs)
 
     options = [

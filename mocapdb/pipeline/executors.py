@@ -19,6 +19,7 @@ from __future__ import annotations
 import itertools
 import multiprocessing
 import os
+import signal
 import sys
 import threading
 import time
@@ -127,9 +128,17 @@ class Executor:
         tasks = list(tasks)
         return self._gather(fn, tasks) if tasks else []
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, exc_type, *exc) -> None:
         self._warming.clear()
         if self._pool is not None:
+            if exc_type is not None:
+                # Interrupted (Ctrl-C) or failed: no result is wanted, and workers never
+                # write the database, so they are ended now rather than asked to finish.
+                # A pool shut down mid-way could leave the driver joining idle workers at
+                # exit for ever (seen after Ctrl-C, 2 runs in 45).
+                processes = getattr(self._pool, "_processes", None) or {}  # CPython's pool
+                for process in list(processes.values()):
+                    process.terminate()
             self._pool.shutdown(cancel_futures=True)
         if self._client is not None:
             self._client.close()
@@ -202,7 +211,13 @@ _ONE_THREAD = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 def _worker_init(driver_pid: int) -> None:
-    """In each worker, before its first task: one BLAS thread, and exit with the driver."""
+    """In each worker, before its first task: one BLAS thread, Ctrl-C left to the driver,
+    and exit with the driver."""
+    # Ctrl-C reaches the whole process group. A worker it interrupted printed a traceback
+    # and could leave the pool half broken: the driver then sometimes waited at exit for
+    # workers that waited for work (a hang). The driver alone handles it and shuts the pool
+    # down (Executor.__exit__), which ends the workers.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     for name in _ONE_THREAD:
         os.environ[name] = "1"  # for libraries not loaded yet
     if "numpy" in sys.modules:  # loaded already (by unpickling the initializer's module)

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from stat import S_ISREG
@@ -215,7 +216,11 @@ class _Run:
             return _Job(src, stat, old)
         other_file = old is not None and old.source_path != str(src.amc)
         refuse = None
-        if other_file and not self.replace:
+        # A clip whose file is gone from its old path has moved (a folder renamed, a file
+        # moved): its new path takes the clip over, as --replace would. Otherwise every
+        # later run failed on it, and `mocapdb run` has no --replace.
+        moved = other_file and not os.path.lexists(old.source_path)
+        if other_file and not self.replace and not moved:
             refuse = (
                 f"clip id {src.clip_id!r} is already the clip of {old.source_path}; rename "
                 "one of the files, or pass --replace to make this one replace it"
