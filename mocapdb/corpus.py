@@ -192,18 +192,22 @@ class Corpus:
         self.q.frames_view.frame_values_view.format(scope=scope)()
 
     def check_output(self, out) -> Path:
-        """``out`` as a Path, unless writing it would destroy this database: the file, its
-        write-ahead log or lock, or anything in its folders (a user's ``--out``)."""
+        """``out`` as a Path, unless writing it would destroy this database (the file, its
+        write-ahead log or lock, or anything in its folders: a user's ``--out``) or cannot
+        work (a parent that is a file: checked now, not after minutes of work)."""
         out = Path(out)
-        if self.path is None:
-            return out
         target = out.resolve()
-        files = {Path(f"{self.path}{suffix}").resolve() for suffix in ("", ".wal", ".lock")}
-        folders = [self.frames_dir.resolve(), self.models_dir.resolve()]
-        if target in files or any(f == target or f in target.parents for f in folders):
-            raise MocapdbError(
-                f"{out} is the database {self.path} or one of its files or folders: write elsewhere"
-            )
+        if self.path is not None:
+            files = {Path(f"{self.path}{suffix}").resolve() for suffix in ("", ".wal", ".lock")}
+            folders = [self.frames_dir.resolve(), self.models_dir.resolve()]
+            if target in files or any(f == target or f in target.parents for f in folders):
+                raise MocapdbError(
+                    f"{out} is the database {self.path} or one of its files or folders: "
+                    "write elsewhere"
+                )
+        parent = next((p for p in target.parents if p.exists()), None)
+        if parent is not None and not parent.is_dir():
+            raise MocapdbError(f"cannot write {out}: {parent} is not a folder")
         return out
 
     def _writable(self):

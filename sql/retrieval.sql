@@ -5,9 +5,10 @@ SELECT clip_id, symbols, run_starts, run_lengths FROM motion_strings
 WHERE codebook_id = $codebook_id AND level = $level AND part = 'full' ORDER BY clip_id;
 
 -- name: latest_string_codebook -> value
--- The newest codebook set that has full-body motion strings.
+-- The newest codebook set that has full-body motion strings at a level.
 SELECT s.codebook_id FROM codebook_sets s
-WHERE EXISTS (SELECT 1 FROM motion_strings m WHERE m.codebook_id = s.codebook_id)
+WHERE EXISTS (SELECT 1 FROM motion_strings m WHERE m.codebook_id = s.codebook_id
+              AND m.level = $level AND m.part = 'full')
 ORDER BY s.created_at DESC LIMIT 1;
 
 -- name: replace_neighbors -> write

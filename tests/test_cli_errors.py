@@ -114,6 +114,12 @@ BAD = {
     ),
     "empty query": (["query", ""], "the SQL statement is empty"),
     "an empty clip list": (["label", "--model", "x", "--clips", ""], "at least one clip id"),
+    "repeated seeds": (["evaluate", "--protocol", "cv5", "--seeds", "3,3"], "distinct integers"),
+    "a negative seed": (["evaluate", "--protocol", "cv5", "--seeds", "3,-1"], "distinct integers"),
+    "an out folder under a file": (
+        ["evaluate", "--protocol", "cv5", "--out", "/etc/passwd/report"],
+        "/etc/passwd is not a folder",
+    ),
     "a scheduler without dask": (
         ["label", "--model", "x", "--executor", "serial", "--scheduler", "tcp://127.0.0.1:1"],
         "is a Dask scheduler's address: use --executor dask",

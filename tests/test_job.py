@@ -74,6 +74,12 @@ def test_kill_minus_9_then_rerun_completes(data_dir, tmp_path):
         "encode: nothing new; label: nothing new; neighbors: up to date; sub-clip index: up to date"
         in again.stdout
     )
+    assert "not imported" not in again.stdout  # the model's own labels: nothing to say
+    other = job_cmd(data_dir, db)
+    other[other.index("--labels-source") + 1] = "newer"  # ignored without a word, before
+    said = subprocess.run(other, capture_output=True, text=True)
+    assert said.returncode == 0
+    assert "labels.csv (source 'newer') not imported: model 'cmu' exists" in said.stdout
     con = mocapdb.connect(db)
     long = con.execute("SELECT count(*) FROM clips WHERE n_frames / fps > 10").fetchall()[0][0]
     assert long > 0  # the mixed CMU clips (13_30, 14_06, ...) were segmented

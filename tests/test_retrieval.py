@@ -166,13 +166,8 @@ def test_a_replaced_clip_is_not_found_in_its_old_frames(tmp_path):
     from mocapdb.pipeline.search import find_subclips
 
     src = tmp_path / "src"
-    for k in range(3):
-        write_clip(src, f"05_0{k + 1}", n_frames=60, seed=k)
-    con = mocapdb.connect(tmp_path / "m.duckdb")
+    con = _encoded_synthetic(tmp_path, src, "cb", 6, n_frames=60)
     try:
-        assert ingest(con, [src]).ok
-        fit_codebooks(con, "cb", FitParams(parts=("full",), depth=6, n_iter=3))
-        encode_clips(con, "cb", string_levels=[6], histogram_levels=[1])
         long_hits = find_subclips(con, "05_01", level=6, codebook_id="cb", min_length=1)
         assert max(h.last_frame for h in long_hits if h.clip_id == "05_02") > 20
         write_clip(src, "05_02", n_frames=20, seed=7)  # the file changes: a shorter take
@@ -183,3 +178,36 @@ def test_a_replaced_clip_is_not_found_in_its_old_frames(tmp_path):
         assert not con.q.retrieval.subclip_index_stale(codebook_id="cb", level=6)
     finally:
         con.close()
+
+
+def test_the_default_codebook_is_the_newest_with_strings_at_the_level(tmp_path):
+    """A codebook fitted after the job's, with strings at other levels only, became the
+    default of `similar` and failed it ('has no motion strings at level 12')."""
+    con = _encoded_synthetic(tmp_path, tmp_path / "src", "deep", 6, n_frames=40)
+    try:
+        fit_codebooks(con, "shallow", FitParams(parts=("full",), depth=3, n_iter=3))
+        encode_clips(con, "shallow", string_levels=[3], histogram_levels=[1])
+        assert [h.clip_id for h in similar(con, "05_01", level=6, k=2)] == [
+            h.clip_id for h in similar(con, "05_01", level=6, k=2, codebook_id="deep")
+        ]
+        assert len(similar(con, "05_01", level=3, k=2)) == 2  # the newest: shallow
+        with pytest.raises(MocapdbError, match="no motion strings at level 5 yet"):
+            similar(con, "05_01", level=5)
+    finally:
+        con.close()
+
+
+def _encoded_synthetic(tmp_path, src, codebook_id, depth, n_frames):
+    """Three synthetic clips ingested into a new database, a full-body codebook of ``depth``
+    fitted and every clip's strings at that level; the open connection."""
+    from factories import write_clip
+
+    from mocapdb.pipeline.ingest import ingest
+
+    for k in range(3):
+        write_clip(src, f"05_0{k + 1}", n_frames=n_frames, seed=k)
+    con = mocapdb.connect(tmp_path / "m.duckdb")
+    assert ingest(con, [src]).ok
+    fit_codebooks(con, codebook_id, FitParams(parts=("full",), depth=depth, n_iter=3))
+    encode_clips(con, codebook_id, string_levels=[depth], histogram_levels=[1])
+    return con

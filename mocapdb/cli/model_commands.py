@@ -135,6 +135,12 @@ def evaluate(db_path, protocol, labels_source, test_subjects, seeds, out, no_pap
         raise click.BadParameter(
             f"expected comma-separated integers (got {seeds!r})", param_hint="--seeds"
         ) from None
+    # Checked before minutes of folds: a bad seed failed after the good ones had run, and a
+    # repeated one reported a spread of 0 over copies of one run.
+    if any(not 0 <= s < 2**32 for s in seed_list) or len(set(seed_list)) < len(seed_list):
+        raise click.BadParameter(
+            f"expected distinct integers in [0, 2**32) (got {seeds!r})", param_hint="--seeds"
+        )
     with open_corpus(db_path, read_only=True) as db:
         report = run_evaluation(
             db,

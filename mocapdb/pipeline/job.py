@@ -209,6 +209,16 @@ def _train_if_missing(corpus: Corpus, spec: JobSpec, rep: JobReport, progress, w
     cores the two fits take about as long as the longer one); returned as
     (its FitTask, the call that waits for it), or None."""
     if corpus.q.job.model_exists(model=spec.model):
+        trained_on = corpus.q.models.model_labels_source(model=spec.model)
+        if spec.labels_csv is not None and spec.labels_source not in (None, trained_on):
+            # Other labels than the model's: said, not silently dropped (a cron line that
+            # always passes the model's own labels stays quiet).
+            rep.say(
+                f"labels: {Path(spec.labels_csv).name} (source {spec.labels_source!r}) not "
+                f"imported: model {spec.model!r} exists, trained on source {trained_on!r} "
+                "(to retrain: mocapdb labels import, then mocapdb train)",
+                progress,
+            )
         return None
     if spec.labels_csv is None:
         raise_no_model(spec.model)

@@ -163,11 +163,14 @@ class Hit:
     t: int
 
 
-def default_codebook(corpus: Corpus) -> str:
-    codebook_id = corpus.q.retrieval.latest_string_codebook()
+def default_codebook(corpus: Corpus, level: int) -> str:
+    """The newest codebook set with motion strings at ``level`` (a newer one without that
+    level, say fitted with --levels 8, is passed over instead of failing the query)."""
+    codebook_id = corpus.q.retrieval.latest_string_codebook(level=level)
     if codebook_id is None:
         raise MocapdbError(
-            "no motion strings yet: run `mocapdb codebook fit` and `mocapdb encode` first"
+            f"no motion strings at level {level} yet: run `mocapdb codebook fit` and "
+            "`mocapdb encode` first (or pass --codebook and --level)"
         )
     return codebook_id
 
@@ -210,7 +213,7 @@ def similar(
     """
     if measure not in MEASURES:
         raise MocapdbError(f"'measure' must be one of {', '.join(MEASURES)} (got {measure!r})")
-    codebook_id = codebook_id or default_codebook(corpus)
+    codebook_id = codebook_id or default_codebook(corpus, level)
     ids, strings = corpus_strings(corpus, codebook_id, level)
     if isinstance(query, str) and query in ids:
         q, skip = strings[ids.index(query)], query
@@ -251,7 +254,7 @@ def refresh_neighbors(
     naming it (ingest and codebook refits do).  ``full`` computes every list again; both give
     the same rows.
     """
-    codebook_id = codebook_id or default_codebook(corpus)
+    codebook_id = codebook_id or default_codebook(corpus, level)
     ids, strings = corpus_strings(corpus, codebook_id, level)
     old = Lists.empty() if full else _stored_lists(corpus, codebook_id, level)
     corpus.release()  # the comparison reads only what was loaded: readers may get in
@@ -395,7 +398,7 @@ def find_subclips(
     """Corpus ranges sharing a long run of codewords with ``query`` (a clip id, optionally
     restricted to ``frames`` = (first, last), 1-based inclusive, or an AMC file), longest
     first."""
-    codebook_id = codebook_id or default_codebook(corpus)
+    codebook_id = codebook_id or default_codebook(corpus, level)
     index = load_index(corpus, codebook_id, level)
     row = corpus.q.retrieval.clip_string(clip_id=str(query), codebook_id=codebook_id, level=level)
     if row:
