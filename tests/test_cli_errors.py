@@ -191,6 +191,26 @@ def test_a_symlink_loop_argument(corpus_db, tmp_path):
     assert "symbolic links" in r.output, r.output
 
 
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["label", "--model", "m"],
+        ["encode", "--codebook", "cb"],
+        ["train", "--model", "m"],
+        ["labels", "import", "{csv}"],
+        ["codebook", "fit", "--codebook", "cb"],
+    ],
+)
+def test_a_writing_command_on_a_missing_database_creates_nothing(tmp_path, args):
+    # A mistyped --db made an empty database and its three folders, then failed.
+    csv = tmp_path / "l.csv"
+    csv.write_text("clip_id,class\n05_01,walk\n")
+    db = tmp_path / "typo.duckdb"
+    r = CliRunner().invoke(main, [*(a.format(csv=csv) for a in args), "--db", str(db)])
+    assert r.exit_code == 1 and "no database at" in r.stderr, r.output
+    assert list(tmp_path.iterdir()) == [csv]
+
+
 def test_a_read_only_command_on_a_missing_database(tmp_path):
     r = CliRunner().invoke(main, ["query", "--db", str(tmp_path / "none.duckdb"), "SELECT 1"])
     assert r.exit_code == 1 and "no database at" in r.stderr

@@ -15,6 +15,7 @@ import json
 import math
 import os
 import sys
+from pathlib import Path
 
 # libdivsufsort's OpenMP threads spin-wait when the other core is busy, which makes each
 # suffix sort 10-30x slower on a 2-core machine; one thread is what our batches want. It must
@@ -40,7 +41,7 @@ def db_option(fn):
         default=DEFAULT_DB,
         show_default=True,
         type=click.Path(dir_okay=False),
-        help="DuckDB database file (created if missing).",
+        help="DuckDB database file (ingest and run create it if missing).",
     )(fn)
 
 
@@ -75,9 +76,14 @@ def _one_line(e: BaseException) -> str:
 
 
 @contextlib.contextmanager
-def open_corpus(db_path: str, *, read_only: bool = False):
-    """The Corpus of ``--db``, closed at the end of the block. Read-only commands do not
-    create a database: a missing file is an error."""
+def open_corpus(db_path: str, *, read_only: bool = False, create: bool = False):
+    """The Corpus of ``--db``, closed at the end of the block. Only ``create`` commands
+    (ingest, run) make a database: for the others a missing file is an error (a mistyped
+    --db made an empty database and its folders, then failed)."""
+    if not create and not Path(db_path).exists():
+        raise MocapdbError(
+            f"no database at {db_path} (`mocapdb ingest` or `mocapdb run` creates one)"
+        )
     # Both wait a little for the file (a writer's short transaction, a reader's query); a
     # second writer still fails at once on the writer lock (a second cron run must not queue
     # behind the first).

@@ -100,7 +100,7 @@ def ingest(paths, db_path, corpus, asf, fps, replace, verify, max_mb, max_frames
         mocapdb ingest ../shared/data --db mocap.duckdb --executor dask \\
             --scheduler tcp://10.0.0.5:8786
     """
-    with open_corpus(db_path) as db, Executor(executor) as workers:
+    with open_corpus(db_path, create=True) as db, Executor(executor) as workers:
         bar = progress_bar(len(find_amc_files(paths)), quiet, "clip")
         try:
             report = run_ingest(

@@ -69,7 +69,7 @@ def run_command(
         mocapdb run ../shared/data --db mocap.duckdb --model hdm05 \\
             --labels ../shared/data/hdm05/labels.csv --labels-source hdm05
     """
-    with open_corpus(db_path) as db:
+    with open_corpus(db_path, create=True) as db:
         report = run_job(
             db,
             sources,
