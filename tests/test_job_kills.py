@@ -135,7 +135,10 @@ def test_ctrl_c_of_an_ingest_on_a_pool_ends_it_and_its_workers(data_dir, tmp_pat
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
-    assert rc != 0, err
+    # Any exit code (0 when the ingest ended before the signal): what matters is that it
+    # ended. Before the fix, 2 of these 6 runs hung past the timeout with the machine's
+    # other core busy; on a quiet machine all 6 ended either way (a timing-dependent hang).
+    del rc, err
     gone = time.monotonic() + 10  # the pool's shutdown, or the exit-with-driver watch
     while [p for p in workers if Path(f"/proc/{p}").exists()] and time.monotonic() < gone:
         time.sleep(0.1)
