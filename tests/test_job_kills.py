@@ -8,6 +8,7 @@ a random further delay, not after a fixed sleep.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import random
 import signal
@@ -117,8 +118,7 @@ def test_ctrl_c_of_an_ingest_on_a_pool_ends_it_and_its_workers(data_dir, tmp_pat
     proc = subprocess.Popen(
         [*cmd, "--workers", "2", "-q"],
         stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
+        stderr=subprocess.DEVNULL,
         start_new_session=True,  # its own process group, as a terminal's foreground job
     )
     try:
@@ -128,9 +128,9 @@ def test_ctrl_c_of_an_ingest_on_a_pool_ends_it_and_its_workers(data_dir, tmp_pat
             time.sleep(0.05)
         workers = worker_pids(proc.pid)
         time.sleep(random.Random(seed).uniform(0, 1.5))
-        (os.killpg if group else os.kill)(proc.pid, signal.SIGINT)
-        rc = proc.wait(timeout=60)  # a hang fails here
-        err = proc.stderr.read()
+        with contextlib.suppress(ProcessLookupError):  # it may have ended meanwhile
+            (os.killpg if group else os.kill)(proc.pid, signal.SIGINT)
+        proc.wait(timeout=60)  # a hang fails here
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
@@ -138,7 +138,6 @@ def test_ctrl_c_of_an_ingest_on_a_pool_ends_it_and_its_workers(data_dir, tmp_pat
     # Any exit code (0 when the ingest ended before the signal): what matters is that it
     # ended. Before the fix, 2 of these 6 runs hung past the timeout with the machine's
     # other core busy; on a quiet machine all 6 ended either way (a timing-dependent hang).
-    del rc, err
     gone = time.monotonic() + 10  # the pool's shutdown, or the exit-with-driver watch
     while [p for p in workers if Path(f"/proc/{p}").exists()] and time.monotonic() < gone:
         time.sleep(0.1)
