@@ -42,7 +42,7 @@ from mocapdb.pipeline.clip_store import bvh_dof_layout, layout_key
 from mocapdb.pipeline.codebooks import codebook_set, load_tree, part_columns
 from mocapdb.pipeline.dataset import frames_dataset
 from mocapdb.pipeline.rigs import rig_of_skeleton, with_rig
-from mocapdb.pipeline.train import base_representation, layouts_of, load_model, model_row
+from mocapdb.pipeline.train import base_of, layouts_of, load_model, model_row
 
 DEFAULT_LEVEL = 12
 MEASURES = ("srp", "mlm")
@@ -98,9 +98,14 @@ def _read_bvh_query(path: Path) -> QueryFile:
     return QueryFile(motion.values[:, perm], with_rig(layout, rig), layout_key(dofs))
 
 
-def _refuse_other_rig(corpus: Corpus, query, query_file: QueryFile, training_clips, what: str):
+def _refuse_other_rig(
+    corpus: Corpus, query, query_file: QueryFile, representations, training_clips, what: str
+):
     """A per-bone model or codebook reads only the skeletons it was trained on: a file of
-    another rig would be ranked by numbers that mean nothing (as the job skips such clips)."""
+    another rig would be ranked by numbers that mean nothing (as the job skips such clips;
+    the same rule as train.unreadable_clips, for a file that is not stored)."""
+    if base_of(representations) == "portable":
+        return
     if query_file.layout_key not in layouts_of(corpus, training_clips):
         raise ModelError(
             f"{query}: {what} was trained on other skeletons than this file's: its per-bone "
@@ -132,8 +137,8 @@ def string_of_file(corpus: Corpus, codebook_id: str, level: int, amc_path, asf_p
     """The motion string of an AMC file outside the corpus, with a stored codebook."""
     query = read_query_file(amc_path, asf_path)
     cb = codebook_set(corpus, codebook_id)
-    if not cb["representation"].startswith("portable"):
-        _refuse_other_rig(corpus, amc_path, query, cb["clips"], f"codebook {codebook_id!r}")
+    reps = [cb["representation"]]
+    _refuse_other_rig(corpus, amc_path, query, reps, cb["clips"], f"codebook {codebook_id!r}")
     tree = load_tree(corpus, codebook_id, "full")
     try:
         rep = Representation.parse(cb["representation"])
@@ -325,8 +330,8 @@ def similar_by_model(corpus: Corpus, model: str, query, *, k: int = 10, asf=None
         raise e
     elif is_file_query(query):
         qf = read_query_file(query, asf)
-        if base_representation(row) != "portable":
-            _refuse_other_rig(corpus, query, qf, row["training_clips"], f"model {model!r}")
+        reps, trained = row["representations"], row["training_clips"]
+        _refuse_other_rig(corpus, query, qf, reps, trained, f"model {model!r}")
         one = frames_dataset([qf.values], qf.layout, row["representations"], ["query"])
         _, est = load_model(corpus, model)
         try:
