@@ -56,11 +56,10 @@ from dataclasses import dataclass
 
 import numpy as np
 from sklearn.base import BaseEstimator
-from sklearn.svm import SVC
 from sklearn.utils.validation import check_is_fitted
 
 from mocapdb.models.decision import UNKNOWN
-from mocapdb.models.svm import class_margins
+from mocapdb.models.svm import class_margins, fit_held_out
 
 __all__ = [
     "DEFAULT_WEIGHTS",
@@ -211,8 +210,7 @@ def simulate_open_set(K, A, y, folds, C: float, affinities=()) -> Simulation:
 
 
 def _fit_score(K, y, tr, ho, C):
-    svc = SVC(kernel="precomputed", C=C, decision_function_shape="ovo")
-    svc.fit(K[np.ix_(tr, tr)], y[tr])
+    svc = fit_held_out(K[np.ix_(tr, tr)], y[tr], C)
     pred, M, _ = class_margins(svc, K[np.ix_(ho, tr)])
     return pred, M
 

@@ -4,7 +4,9 @@ precomputed kernels, and one-against-one votes (Eq. 10).
 Grid search runs on precomputed kernel matrices: the training kernel is computed once per
 kernel setting and sliced per fold, which makes a 25-cell, 5-fold search over ~200 clips a
 fraction of a second. An RBF SVM on a precomputed ``exp(-gamma ||x - x'||^2)`` is the same
-optimisation problem as ``SVC(kernel="rbf", gamma=gamma)``.
+optimisation problem as ``SVC(kernel="rbf", gamma=gamma)``. The inner folds' SVMs, which
+nothing keeps, are fitted by :func:`fit_held_out` (libsvm called as ``SVC`` calls it,
+without its per-call checks).
 """
 
 from __future__ import annotations
@@ -17,12 +19,18 @@ from sklearn.metrics.pairwise import additive_chi2_kernel, euclidean_distances
 from sklearn.svm import SVC
 from sklearn.utils.extmath import row_norms
 
+try:  # scikit-learn's own libsvm binding (private; see fit_held_out)
+    from sklearn.svm import _libsvm
+except ImportError:  # pragma: no cover - a scikit-learn without it: SVC itself is used
+    _libsvm = None
+
 __all__ = [
     "KERNELS",
     "break_ties",
     "class_margins",
     "cv_table",
     "distances",
+    "fit_held_out",
     "gram",
     "kept",
     "kernel_scale",
@@ -104,6 +112,67 @@ def gram(
     return np.exp(-gamma * distances(A, B, kernel, fitted=fitted))
 
 
+class _HeldOutSVC:
+    """The two things :func:`ovo_votes` and :func:`class_margins` read of a fitted
+    ``SVC(kernel="precomputed", decision_function_shape="ovo")``: ``classes_`` and
+    ``decision_function``, the same numbers, from libsvm's own arrays."""
+
+    def __init__(self, classes, model):
+        self.classes_ = classes
+        self._model = model  # support, SVs, n per class, dual coefs, intercepts, probA/B
+
+    def decision_function(self, K):
+        support, sv, n_class_sv, dual, intercept, prob_a, prob_b = self._model
+        dec = _libsvm.decision_function(
+            np.ascontiguousarray(K, dtype=np.float64),
+            support,
+            sv,
+            n_class_sv,
+            dual,
+            intercept,
+            prob_a,
+            prob_b,
+            svm_type=0,
+            kernel="precomputed",
+        )
+        # SVC's sign convention for two classes (its decision_function flips libsvm's).
+        return -dec.ravel() if len(self.classes_) == 2 else dec
+
+
+def fit_held_out(K: np.ndarray, y: np.ndarray, C: float):
+    """``SVC(kernel="precomputed", C=C, decision_function_shape="ovo").fit(K, y)`` for an
+    inner fold: the same libsvm call with SVC's defaults (tol 1e-3, shrinking, no class
+    weights), so the same decision values bit for bit (tests compare), at 0.6 ms instead of
+    1.5 ms on a 125-clip fold: the checks of its arguments cost more than the solve, and an
+    inner search fits some 300 of these. A real SVC where the binding is missing or its
+    signature changed, or with fewer than two classes (SVC's own error)."""
+    classes, yi = np.unique(y, return_inverse=True)
+    if _libsvm is not None and len(classes) >= 2:
+        try:
+            _libsvm.set_verbosity_wrap(0)  # libsvm's own default prints every solve
+            out = _libsvm.fit(
+                np.ascontiguousarray(K, dtype=np.float64),
+                yi.astype(np.float64),
+                svm_type=0,
+                kernel="precomputed",
+                C=float(C),
+                tol=1e-3,
+                cache_size=200,
+                class_weight=np.ones(len(classes)),
+                sample_weight=np.empty(0),
+                shrinking=True,
+                probability=False,
+                max_iter=-1,
+                random_seed=0,  # only libsvm's probability estimates draw from it
+            )
+        except TypeError:  # pragma: no cover - another scikit-learn's binding
+            pass
+        else:
+            support, sv, n_class_sv, dual, intercept, prob_a, prob_b = out[:7]
+            return _HeldOutSVC(classes, (support, sv, n_class_sv, dual, intercept, prob_a, prob_b))
+    return SVC(kernel="precomputed", C=C, decision_function_shape="ovo").fit(K, y)
+
+
 def select_svm(
     grams: Iterable[tuple[object, np.ndarray]],
     y: np.ndarray,
@@ -139,8 +208,7 @@ def select_svm(
         for C in sorted(C_grid):
             correct, margin = 0, 0.0
             for tr, ho in folds:
-                svc = SVC(kernel="precomputed", C=C, decision_function_shape="ovo")
-                svc.fit(K[np.ix_(tr, tr)], y[tr])
+                svc = fit_held_out(K[np.ix_(tr, tr)], y[tr], C)
                 votes, conf = ovo_votes(svc, K[np.ix_(ho, tr)])
                 pred = svc.classes_[break_ties(votes, conf).argmax(axis=1)]
                 correct += int((pred == y[ho]).sum())

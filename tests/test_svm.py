@@ -50,3 +50,44 @@ def test_kept_computes_once_per_array_and_key_while_the_array_lives():
     del B
     gc.collect()
     assert i not in svm._KEPT  # nothing outlives its array
+
+
+@pytest.mark.parametrize("n_classes", [2, 3, 11])
+def test_held_out_fits_decide_as_svc_does_bit_for_bit(n_classes):
+    # fit_held_out calls libsvm without SVC's checks; its votes, margins and predictions
+    # must be SVC's, so that the inner search chooses what it chose with SVC.
+    from sklearn.svm import SVC
+
+    rng = np.random.default_rng(n_classes)
+    H = rng.random((90, 40))
+    y = np.arange(90) % n_classes * 7 + 3  # labels that are not 0..k-1
+    K = np.exp(-svm.distances(H, H, "hellinger"))
+    tr, ho = np.arange(90) % 4 != 0, np.arange(90) % 4 == 0
+    for C in (1.0, 100.0):
+        fast = svm.fit_held_out(K[np.ix_(tr, tr)], y[tr], C)
+        ref = SVC(kernel="precomputed", C=C, decision_function_shape="ovo").fit(
+            K[np.ix_(tr, tr)], y[tr]
+        )
+        assert not isinstance(fast, SVC)  # the lean path ran
+        assert np.array_equal(fast.classes_, ref.classes_)
+        Kho = K[np.ix_(ho, tr)]
+        assert np.array_equal(fast.decision_function(Kho), ref.decision_function(Kho))
+        for a, b in zip(svm.class_margins(fast, Kho), svm.class_margins(ref, Kho), strict=True):
+            assert np.array_equal(a, b)
+
+
+def test_held_out_fit_of_one_class_is_svcs_error():
+    K = np.ones((4, 4))
+    with pytest.raises(ValueError, match="number of classes"):
+        svm.fit_held_out(K, np.zeros(4, dtype=int), 1.0)
+
+
+def test_held_out_fits_print_nothing(capfd):
+    # libsvm's C code prints every solve unless told not to (SVC tells it at each fit, so
+    # whether it is on depends on what ran before: turn it on).
+    from sklearn.svm import _libsvm
+
+    _libsvm.set_verbosity_wrap(1)
+    K = np.exp(-svm.distances(np.eye(6) + 0.1, np.eye(6) + 0.1, "hellinger"))
+    svm.fit_held_out(K, np.arange(6) % 2, 1.0)
+    assert capfd.readouterr().out == ""
