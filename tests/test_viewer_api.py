@@ -290,6 +290,10 @@ def test_bvh_poses_are_metres_with_y_up(client):
         ("rate=30", 1, 141, 4, 36),
         ("rate=60&anchor=8", 2, 141, 2, 70),
         ("first=141", 141, 141, 1, 1),
+        # A rate slower than one frame per clip: its first frame, the step no longer than
+        # the clip (not 12,000, past the limit on 'step' itself).
+        ("rate=0.01", 1, 141, 141, 1),
+        ("rate=0.01&anchor=100", 100, 141, 141, 1),
     ],
 )
 def test_poses_ranges_and_decimation(client, query, first, last, step, frames):
@@ -379,6 +383,14 @@ def test_subclip_matches_the_pipeline_search(client, viewer_db):
         ("/api/clips/09_06/poses?step=2&rate=30", 400, "give 'step' or 'rate', not both"),
         ("/api/clips/09_06/poses?anchor=500", 400, r"'anchor' must be a frame in 1\.\.141"),
         ("/api/clips/09_06/poses?step=x", 400, "'step' must be an integer"),
+        # Only ASCII digits are numbers; a parameter given twice has no one meaning.
+        ("/api/clips/09_06/poses?step=%EF%BC%92", 400, "'step' must be an integer"),
+        ("/api/clips/09_06/poses?step=1_0", 400, "'step' must be an integer"),
+        ("/api/clips/09_06/poses?step=%202", 400, "'step' must be an integer"),
+        ("/api/clips/09_06/poses?rate=%EF%BC%93%EF%BC%90", 400, "'rate' must be a number"),
+        ("/api/clips/09_06/poses?rate=inf", 400, "'rate' must be a number"),
+        ("/api/clips/09_06/poses?step=2&step=3", 400, "parameter 'step' is given 2 times"),
+        ("/api/clips?limit=5&limit=5", 400, "parameter 'limit' is given 2 times"),
         ("/api/clips/09_06/segments?model=old", 404, "no segments"),
         ("/api/clips/09_06/similar?k=0", 400, "'k' must be an integer in 1..50"),
         ("/api/clips/09_06/similar?by=magic", 400, "'by' must be one of auto"),

@@ -7,7 +7,14 @@ message names the parameter, the constraint and the value (``'k' must be an inte
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping
+
+# What a number in a query string may look like: ASCII digits only (Python's int() and
+# float() also take full-width and other Unicode digits, '1_000', surrounding blanks, 'inf'
+# and 'nan', none of which a client means as a number here).
+_INTEGER = re.compile(r"[+-]?[0-9]+", re.ASCII)
+_NUMBER = re.compile(r"[+-]?([0-9]+(\.[0-9]*)?|\.[0-9]+)([eE][+-]?[0-9]+)?", re.ASCII)
 
 
 class ApiError(Exception):
@@ -33,6 +40,15 @@ class Params:
 
     def __init__(self, query: Mapping[str, str], allowed: tuple[str, ...] | None = None):
         self._query = query
+        # A repeated parameter (?step=2&step=3) has no one meaning: refused, not the last
+        # one taken (a plain mapping, as tests pass, cannot repeat a key).
+        getlist = getattr(query, "getlist", None)
+        if getlist is not None:
+            for name in query:
+                if len(getlist(name)) > 1:
+                    raise bad_request(
+                        f"parameter {name!r} is given {len(getlist(name))} times (give it once)"
+                    )
         if allowed is not None:
             unknown = sorted(set(query) - set(allowed))
             if unknown:
@@ -61,10 +77,7 @@ class Params:
         raw = self.text(name)
         if raw is None:
             return default
-        try:
-            value = int(raw)
-        except ValueError:
-            value = None
+        value = int(raw) if _INTEGER.fullmatch(raw) else None
         if value is None or not lo <= value <= hi:
             raise bad_request(f"'{name}' must be an integer in {lo}..{hi} (got {raw!r})")
         return value
@@ -73,11 +86,7 @@ class Params:
         raw = self.text(name)
         if raw is None:
             return default
-        try:
-            value = float(raw)
-        except ValueError:
-            value = None
-        # (NaN fails both comparisons, so it is refused here too.)
+        value = float(raw) if _NUMBER.fullmatch(raw) else None
         if value is None or not lo <= value <= hi:
             raise bad_request(f"'{name}' must be a number in {lo:g}..{hi:g} (got {raw!r})")
         return value

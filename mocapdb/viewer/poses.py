@@ -187,7 +187,10 @@ def frame_grid(
     if rate is not None:
         if not rate > 0:
             raise ValueError(f"'rate' must be > 0 frames per second (got {rate})")
-        step = max(1, round(fps / rate))
+        # Any step beyond the clip's length serves its first frame alone: no larger one
+        # (rate=0.01 of a 120 fps clip would otherwise be a step of 12,000, past the limit
+        # the API puts on 'step' itself).
+        step = min(max(1, round(fps / rate)), max(1, n_frames))
     step = 1 if step is None else int(step)
     if step < 1:
         raise ValueError(f"'step' must be >= 1 (got {step})")
