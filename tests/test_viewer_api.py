@@ -10,6 +10,7 @@ sub-clip index, and hand-made predictions, scores, labels, segments and clip vec
 from __future__ import annotations
 
 import hashlib
+import json
 import re
 import shutil
 import subprocess
@@ -571,3 +572,51 @@ def test_serve_refuses_a_missing_database(tmp_path):
 
     r = CliRunner().invoke(main, ["serve", "--db", str(tmp_path / "none.duckdb")])
     assert r.exit_code == 1 and "no database at" in r.output
+
+
+def _serve(db, port):
+    return subprocess.Popen(
+        [sys.executable, "-m", "mocapdb", "serve", "--db", str(db), "--port", str(port)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def test_serve_on_a_port_in_use_is_one_error_line_and_serving_is_never_said(viewer_db):
+    import socket
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        proc = _serve(viewer_db, port)
+        _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 1, err
+    message = f"Error: cannot listen on 127.0.0.1:{port}: Address already in use"
+    assert err.strip().splitlines() == [message], err
+
+
+def test_serve_answers_on_the_socket_it_bound(viewer_db):
+    import socket
+    import time
+    import urllib.request
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    proc = _serve(viewer_db, port)
+    try:
+        deadline = time.monotonic() + 30
+        while True:
+            try:
+                body = urllib.request.urlopen(f"http://127.0.0.1:{port}/api/facets", timeout=2)
+                assert "models" in json.loads(body.read())
+                break
+            except OSError:
+                assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read()
+                time.sleep(0.1)
+    finally:
+        proc.terminate()
+        _, err = proc.communicate(timeout=10)
+    assert err.startswith(f"serving {viewer_db.name} on http://127.0.0.1:{port}/"), err

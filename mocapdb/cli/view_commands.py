@@ -8,6 +8,7 @@ from pathlib import Path
 import click
 
 from mocapdb.cli.app import db_option, library_errors, main, open_corpus, parse_frame_range
+from mocapdb.errors import MocapdbError
 from mocapdb.viewer.render import export_clip
 
 
@@ -36,8 +37,27 @@ def serve_command(db_path, host, port):
 
     with open_corpus(db_path, read_only=True):
         pass  # a missing or foreign file is one error line now, not a 503 per request
+    # Bound here, before "serving" is printed: a port in use is one error line, not a
+    # "serving" line followed by uvicorn's bind error.
+    sock = _listening_socket(host, port)
     click.echo(f"serving {Path(db_path).name} on http://{host}:{port}/ (Ctrl-C stops)", err=True)
-    uvicorn.run(create_app(db_path), host=host, port=port, log_level="warning")
+    config = uvicorn.Config(create_app(db_path), log_level="warning")
+    uvicorn.Server(config).run(sockets=[sock])
+
+
+def _listening_socket(host: str, port: int):
+    import socket
+
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE)
+        family, _, _, _, address = infos[0]
+        sock = socket.socket(family, socket.SOCK_STREAM)
+        # As uvicorn binds: a port left in TIME_WAIT by the last server is free again.
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.bind(address)
+    except OSError as e:
+        raise MocapdbError(f"cannot listen on {host}:{port}: {e.strerror or e}") from None
+    return sock
 
 
 @main.command("view")
