@@ -133,10 +133,13 @@ def evaluate(
     )
     ds = load_dataset(corpus, reps, source=source)
     runs = _Runs()
+    notes: list[str] = []
     for seed in seeds:
         fold_list = folds(
             protocol, ds.labels, ds.subjects, test_subjects=test_subjects, random_state=seed
         )
+        if seed == seeds[0]:  # the folds' shapes do not depend on the seed
+            notes = check_folds(ds, protocol, fold_list, source)
         per_seed: dict[str, _Tally] = {}
         for fold in fold_list:
             _run_fold(ds, fold, kinds, seed, protocol, per_seed, runs, progress)
@@ -146,9 +149,52 @@ def evaluate(
         report = _open_report(ds, source, test_subjects, seeds, runs)
     else:
         report = _report(ds, protocol, source, test_subjects, seeds, runs)
+    report["notes"] = notes
     if out is not None:
         _write(report, runs, Path(out))
     return report
+
+
+def check_folds(ds, protocol: str, fold_list, source: str | None) -> list[str]:
+    """Refuse, before any fit, folds no model can be trained or judged on, in the user's
+    terms (a model would say "'y' must hold at least 2 classes"); return notes on folds that
+    run but whose figures mean less than they seem to."""
+    named = f"labels source {source!r}" if source else "the labels"
+    classes = sorted(set(ds.labels.tolist()))
+    if len(classes) < 2:
+        raise MocapdbError(
+            f"evaluate needs labelled clips of at least 2 classes ({named}: "
+            f"{len(classes)}{': ' + ', '.join(classes) if classes else ''})"
+        )
+    subjects = sorted(set(map(str, ds.subjects)))
+    if protocol == "loso" and len(subjects) < 2:
+        raise MocapdbError(
+            f"'loso' needs labelled clips of at least 2 subjects ({named}: "
+            f"{len(subjects)}: {', '.join(subjects)})"
+        )
+    alone: dict[str, list[str]] = {}  # the one training subject -> its folds
+    for fold in fold_list:
+        train_classes = sorted(set(ds.labels[fold.train].tolist()))
+        if len(train_classes) < 2:
+            raise MocapdbError(
+                f"fold {fold.name}: its training clips hold {len(train_classes)} class "
+                f"({', '.join(train_classes) or 'no clip'}); a model needs 2 ({named})"
+            )
+        train_subjects = sorted(set(map(str, ds.subjects[fold.train])))
+        if protocol != "cv5" and len(train_subjects) == 1:
+            alone.setdefault(train_subjects[0], []).append(fold.name)
+    return [
+        f"{_count(names, 'fold')} of {len(fold_list)} train{'s' if len(names) == 1 else ''} "
+        f"on one subject ({subject}): the inner cross-validation then holds out clips of "
+        f"that subject, not subjects, so confidence and the rejection threshold never meet "
+        f"a new actor (expect other actors' clips to look unfamiliar: low confidence, "
+        f"rejected as unknown)"
+        for subject, names in alone.items()
+    ]
+
+
+def _count(names: list[str], noun: str) -> str:
+    return f"{noun} {names[0]}" if len(names) == 1 else f"{len(names)} {noun}s"
 
 
 def _run_fold(ds, fold, kinds, seed, protocol, per_seed, runs: _Runs, progress) -> None:
@@ -337,8 +383,9 @@ def _public(report):
 def format_report(report: dict) -> str:
     """Table III style: every method and setting; then per-class accuracy (Tables IV-VI).
     For ``openset``: AUROC, known accuracy and unknown rejection per held-out class."""
+    notes = [f"note: {n}" for n in report.get("notes", [])]
     if report["protocol"] == "openset":
-        return _format_open(report)
+        return "\n".join([_format_open(report), *notes])
     lines = [
         f"protocol {report['protocol']}: {report['n_clips']} clips, seeds {report['seeds']}",
         f"{'method':10s} {'accuracy':>9s} {'± std':>7s} {'n_test':>7s} {'ECE':>7s}",
@@ -355,7 +402,7 @@ def format_report(report: dict) -> str:
             lines.append(
                 f"{c[:28]:28s}" + "  ".join(f"{report['per_class'][n][c]:8.1%}" for n in names)
             )
-    return "\n".join(lines)
+    return "\n".join(lines + notes)
 
 
 def _format_open(report: dict) -> str:
