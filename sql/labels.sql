@@ -20,7 +20,17 @@ WHERE clip_id IN (SELECT clip_id FROM clips);
 -- quoted as identifiers by the caller (they cannot be bound).
 SELECT CAST({clip_column} AS VARCHAR) AS clip_id, CAST({label_column} AS VARCHAR) AS label
 FROM read_csv($path, header = true, all_varchar = true)
-WHERE {clip_column} IS NOT NULL AND {label_column} IS NOT NULL;
+WHERE {clip_column} IS NOT NULL AND {label_column} IS NOT NULL
+  AND trim({clip_column}) <> '' AND trim({label_column}) <> '';
+
+-- name: blank_label_rows -> column
+-- Line numbers (the header is line 1) of the CSV's rows without a clip id or a label: left
+-- out of the import and reported. read_csv keeps the file's row order.
+SELECT line FROM (
+    SELECT row_number() OVER () + 1 AS line, {clip_column} AS clip, {label_column} AS label
+    FROM read_csv($path, header = true, all_varchar = true)
+) WHERE clip IS NULL OR label IS NULL OR trim(clip) = '' OR trim(label) = ''
+ORDER BY line;
 
 -- name: conflicting_labels -> column
 -- Staged clips given more than one label.

@@ -56,6 +56,25 @@ def test_ingest_query_and_labels(tmp_path):
     assert "1 clip ids not in the corpus: 77_01" in r.output
 
 
+def test_label_rows_without_a_clip_or_label_are_counted_not_dropped_silently(tmp_path):
+    data = tmp_path / "data"
+    for i in (1, 2, 3):
+        write_clip(data, f"05_0{i}", n_frames=4, seed=i)
+    db = str(tmp_path / "m.duckdb")
+    runner = CliRunner()
+    assert runner.invoke(main, ["ingest", str(data), "--db", db]).exit_code == 0
+    csv = write(
+        tmp_path / "moves.csv",
+        "clip_id,class\n05_01,walk\n,run\n05_02,\n05_03,  \n",  # lines 3, 4 and 5 blank
+    )
+    r = runner.invoke(main, ["labels", "import", str(csv), "--db", db])
+    assert r.exit_code == 0, r.output
+    assert "source 'moves': 1 labels imported" in r.output
+    assert "warning: 3 rows without a clip id or a label left out (line 3, 4, 5)" in r.output
+    with duckdb.connect(db, read_only=True) as con:
+        assert con.sql("SELECT clip_id, label FROM labels").fetchall() == [("05_01", "walk")]
+
+
 def test_bad_file_exits_nonzero_with_location(tmp_path):
     data = tmp_path / "data"
     amc, _ = write_clip(data, "05_01", n_frames=3)

@@ -163,6 +163,8 @@ def labels_import(csv_file, db_path, clip_column, label_column, source):
     if result.unknown:
         shown = ", ".join(result.unknown[:10]) + (" ..." if len(result.unknown) > 10 else "")
         click.echo(f"warning: {len(result.unknown)} clip ids not in the corpus: {shown}", err=True)
+    if result.blank:
+        click.echo(f"warning: {result.blank_note()}", err=True)
     click.echo(f"source {result.source!r}: {result.imported} labels imported")
 
 

@@ -227,7 +227,8 @@ def _train_if_missing(corpus: Corpus, spec: JobSpec, rep: JobReport, progress, w
     )
     rep.say(
         f"labels: {li.imported} from {Path(spec.labels_csv).name} (source {li.source!r})"
-        + (f", {len(li.unknown)} unknown clip ids" if li.unknown else ""),
+        + (f", {len(li.unknown)} unknown clip ids" if li.unknown else "")
+        + (f", {li.blank_note()}" if li.blank else ""),
         progress,
     )
     main = plan_training(

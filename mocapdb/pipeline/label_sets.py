@@ -17,6 +17,12 @@ class LabelImport:
     source: str
     imported: int
     unknown: list[str]  # clip ids of the CSV that are not in the corpus
+    blank: list[int]  # lines of the CSV without a clip id or a label (left out)
+
+    def blank_note(self) -> str:
+        shown = ", ".join(map(str, self.blank[:10])) + (" ..." if len(self.blank) > 10 else "")
+        rows = f"{len(self.blank)} row{'s' if len(self.blank) > 1 else ''}"
+        return f"{rows} without a clip id or a label left out (line {shown})"
 
 
 def import_labels(
@@ -29,7 +35,8 @@ def import_labels(
 ) -> LabelImport:
     """Replace the label set ``source`` (default: the CSV's stem) with the CSV's rows.
 
-    Rows of clips not in ``clips`` are left out and returned in ``unknown``, never dropped
+    Rows of clips not in ``clips`` are left out and returned in ``unknown``, rows without a
+    clip id or a label (blank or missing) in ``blank`` (their line numbers): never dropped
     silently. Raises MocapdbError when a named column is missing or a clip has two labels.
     """
     csv_path = Path(csv_path)
@@ -45,9 +52,9 @@ def import_labels(
             )
     # Column names cannot be bound parameters; they are checked against the CSV's header
     # above and quoted as identifiers here.
-    staged = corpus.q.labels.read_labels.format(
-        clip_column=_ident(clip_column), label_column=_ident(label_column)
-    )(path=str(csv_path))
+    names = {"clip_column": _ident(clip_column), "label_column": _ident(label_column)}
+    staged = corpus.q.labels.read_labels.format(**names)(path=str(csv_path))
+    blank = corpus.q.labels.blank_label_rows.format(**names)(path=str(csv_path))
     reserved = pc.equal(staged.column("label"), UNKNOWN)
     if pc.any(reserved).as_py():
         clip = staged.filter(reserved).column("clip_id")[0].as_py()
@@ -64,7 +71,7 @@ def import_labels(
             corpus.q.labels.delete_source(source=source)
             corpus.q.labels.insert_known(source=source)
         n = corpus.q.labels.source_size(source=source)
-    return LabelImport(source=source, imported=n, unknown=unknown)
+    return LabelImport(source=source, imported=n, unknown=unknown, blank=[int(b) for b in blank])
 
 
 def _ident(name: str) -> str:
