@@ -22,6 +22,9 @@ from mocapdb.ingest.limits import open_regular
 
 DEFAULT_FPS = 120.0
 MAX_FPS = 100_000.0  # beyond any capture system; a typo, not a rate
+# Below this (a frame every 16 minutes) a rate is a typo too; 1e-300 made every duration
+# 1e300 seconds (an overflow in the viewer's clock, timestamps no one can read).
+MIN_FPS = 0.001
 AMC_SUFFIXES = (".amc", ".amc.gz")
 BVH_SUFFIXES = (".bvh", ".bvh.gz")
 _CMU = re.compile(r"^(?P<subject>\d+)_\d+$")
@@ -205,9 +208,11 @@ def read_fps_tables(files: list[Path]) -> dict[str, float | ParseError]:
 
 
 def check_fps(value: float) -> float:
-    """A frame rate, or ValueError: finite, above 0, at most MAX_FPS."""
-    if not (math.isfinite(value) and 0 < value <= MAX_FPS):
-        raise ValueError(f"fps must be a finite number in (0, {MAX_FPS:g}] (got {value!r})")
+    """A frame rate, or ValueError: finite, in [MIN_FPS, MAX_FPS]."""
+    if not (math.isfinite(value) and MIN_FPS <= value <= MAX_FPS):
+        raise ValueError(
+            f"fps must be a finite number in [{MIN_FPS:g}, {MAX_FPS:g}] (got {value!r})"
+        )
     return value
 
 

@@ -213,7 +213,7 @@ def test_a_clip_id_taken_by_another_path_is_refused_unless_replace(tmp_path):
     con.close()
 
 
-@pytest.mark.parametrize("bad", ["nan", "0", "-30", "inf"])
+@pytest.mark.parametrize("bad", ["nan", "0", "-30", "inf", "1e-300", "0.0009", "100001"])
 def test_a_bad_frame_rate_in_a_clips_csv_refuses_that_clip(tmp_path, bad):
     data = tmp_path / "data"
     write_clip(data, "05_01", n_frames=4, seed=1)
@@ -386,3 +386,14 @@ def test_a_moved_file_takes_its_clip_over_without_replace(tmp_path):
     ]
     assert con.execute("SELECT label FROM labels").fetchall() == [("walk",)]
     con.close()
+
+
+@pytest.mark.parametrize("fps", ["1e-300", "0"])
+def test_ingest_refuses_a_frame_rate_below_the_floor(tmp_path, fps):
+    write_clip(tmp_path / "data", "05_01", n_frames=4, seed=1)
+    r = CliRunner().invoke(
+        main, ["ingest", str(tmp_path / "data"), "--db", str(tmp_path / "m.duckdb"), "--fps", fps]
+    )
+    assert r.exit_code == 2, r.output
+    assert "fps must be a finite number in [0.001, 100000]" in r.output, r.output
+    assert not (tmp_path / "m.duckdb").exists()
