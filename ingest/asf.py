@@ -392,6 +392,7 @@ class _Parser:
                 block["name"] = toks[1]
             elif key == "direction":
                 block["direction"] = self._floats(lineno, toks[1:], 3, "bone direction")
+                block["direction_line"] = lineno
             elif key == "length":
                 block["length"] = self._floats(lineno, toks[1:], 1, "bone length")[0]
             elif key == "axis":
@@ -436,6 +437,15 @@ class _Parser:
         for key in ("name", "direction", "length"):
             if key not in block:
                 raise self.error(start, f"bone block has no '{key}'")
+        # A bone of some length points somewhere: a zero direction (the Acclaim format's is a
+        # unit vector) would put its end on its start whatever its length says, a skeleton
+        # no file meant. (A bone of length 0 may have any direction: it has no extent.)
+        if block["length"] != 0 and math.hypot(*block["direction"]) < 1e-6:
+            raise self.error(
+                block.get("direction_line", start),
+                f"bone {excerpt(block['name'])} has length {block['length']:g} but direction "
+                f"0 0 0: expected a unit vector",
+            )
         dofs = block.get("dofs", ())
         limits = tuple(block["limits"])
         if dofs and limits and len(limits) != len(dofs):

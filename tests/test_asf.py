@@ -142,6 +142,12 @@ def _broken(tmp_path, old, new, count=1):
         (":bonedata", ":a\n" * 65 + ":bonedata", r":\d+: more than 64 ':sections'"),
         (":bonedata", ":units\n:bonedata", r":\d+: section ':units' appears twice"),
         (":version 1.10", "version 1.10", r":2: expected a ':section' keyword, got 'version'"),
+        # A bone of some length must point somewhere (its end would sit on its start).
+        (
+            "     direction 0 -1 0",
+            "     direction 0 0 0",
+            r":\d+: bone '\w+' has length 2.5 but direction 0 0 0: expected a unit vector",
+        ),
     ],
 )
 def test_bad_skeletons(tmp_path, old, new, message):
@@ -190,3 +196,11 @@ def test_unreadable_and_directory(tmp_path):
         read_asf(tmp_path)
     with pytest.raises(ParseError, match="cannot read file"):
         read_asf(tmp_path / "missing.asf")
+
+
+def test_a_bone_of_length_zero_may_have_any_direction(tmp_path):
+    text = asf_text().replace(
+        "     direction 0 -1 0\n     length 2.5", "     direction 0 0 0\n     length 0", 1
+    )
+    assert "length 0\n" in text
+    assert read_asf(write(tmp_path / "z.asf", text)).bones[0].length == 0
