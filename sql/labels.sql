@@ -39,3 +39,10 @@ SELECT clip_id FROM staged_labels GROUP BY clip_id HAVING count(DISTINCT label) 
 -- name: source_size -> value
 -- How many labels a source holds.
 SELECT count(*) FROM labels WHERE source = $source;
+
+-- name: known_clip_ids -> column
+SELECT clip_id FROM clips;
+
+-- name: source_labels -> rows
+-- (clip_id, label) of one label set.
+SELECT clip_id, label FROM labels WHERE source = $source ORDER BY clip_id;

@@ -75,6 +75,25 @@ def test_kill_minus_9_then_rerun_completes(data_dir, tmp_path):
         in again.stdout
     )
     assert "not imported" not in again.stdout  # the model's own labels: nothing to say
+    # The model's own source with other labels: not imported (the job trains a missing
+    # model only), and said, where it used to say nothing.
+    rows = (data_dir / "cmu" / "labels.csv").read_text().splitlines()
+    header = rows[0].split(",")
+    col = header.index("category")
+    edited = [rows[0], *rows[2:]]  # the first labelled clip removed
+    cells = edited[1].split(",")
+    cells[col] = "somethingelse"  # and another one's label changed
+    edited[1] = ",".join(cells)
+    changed_csv = tmp_path / "changed.csv"
+    changed_csv.write_text("\n".join(edited) + "\n")
+    changed = job_cmd(data_dir, db)
+    changed[changed.index("--labels") + 1] = str(changed_csv)
+    said = subprocess.run(changed, capture_output=True, text=True)
+    assert said.returncode == 0, said.stderr
+    assert (
+        "labels: changed.csv differs from source 'cmu', which model 'cmu' was trained on "
+        "(clips: 1 removed, 1 changed); not imported, the model is unchanged"
+    ) in said.stdout
     other = job_cmd(data_dir, db)
     other[other.index("--labels-source") + 1] = "newer"  # ignored without a word, before
     said = subprocess.run(other, capture_output=True, text=True)

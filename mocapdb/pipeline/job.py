@@ -25,14 +25,14 @@ from pathlib import Path
 
 from mocapdb.artifacts import import_loader
 from mocapdb.corpus import Corpus
-from mocapdb.errors import CodebookError, ModelError
+from mocapdb.errors import CodebookError, MocapdbError, ModelError
 from mocapdb.pipeline.codebooks import FitParams, check_name, fit_codebooks
 from mocapdb.pipeline.encode import encode_clips
 from mocapdb.pipeline.executors import SERIAL, Executor, ExecutorSpec
 from mocapdb.pipeline.frames import all_clips
 from mocapdb.pipeline.ingest import ingest
 from mocapdb.pipeline.label import label_clips
-from mocapdb.pipeline.label_sets import import_labels
+from mocapdb.pipeline.label_sets import import_labels, label_changes
 from mocapdb.pipeline.search import DEFAULT_LEVEL, build_index, refresh_neighbors
 from mocapdb.pipeline.segment import plan_ranges, ranges_model, segment_clips, train_ranges
 from mocapdb.pipeline.train import (
@@ -219,6 +219,8 @@ def _train_if_missing(corpus: Corpus, spec: JobSpec, rep: JobReport, progress, w
                 "(to retrain: mocapdb labels import, then mocapdb train)",
                 progress,
             )
+        elif spec.labels_csv is not None:
+            _say_if_labels_changed(corpus, spec, trained_on, rep, progress)
         return None
     if spec.labels_csv is None:
         raise_no_model(spec.model)
@@ -246,6 +248,28 @@ def _train_if_missing(corpus: Corpus, spec: JobSpec, rep: JobReport, progress, w
         progress,
     )
     return ranges
+
+
+def _say_if_labels_changed(corpus: Corpus, spec: JobSpec, trained_on: str, rep, progress):
+    """The model's own labels passed again: quiet when they are the stored ones (a cron
+    line that always passes them), one line when the CSV now says otherwise. The job
+    trains a missing model only; a changed label set is the user's call to retrain."""
+    name = Path(spec.labels_csv).name
+    try:
+        changes = label_changes(
+            corpus, spec.labels_csv, label_column=spec.label_column, source=trained_on
+        )
+    except MocapdbError as e:  # the model exists: a broken CSV need not stop the job
+        rep.say(f"labels: {name} not read ({e}); model {spec.model!r} is unchanged", progress)
+        return
+    if any(changes.values()):
+        counts = ", ".join(f"{n} {what}" for what, n in changes.items() if n)
+        rep.say(
+            f"labels: {name} differs from source {trained_on!r}, which model {spec.model!r} "
+            f"was trained on (clips: {counts}); not imported, the model is unchanged (to "
+            "retrain: mocapdb labels import, then mocapdb train)",
+            progress,
+        )
 
 
 def _fit_string_codebook_if_missing(corpus: Corpus, spec: JobSpec, rep: JobReport, progress):

@@ -41,6 +41,54 @@ def import_labels(
     """
     csv_path = Path(csv_path)
     source = source or csv_path.stem
+    staged, blank = _read_csv(corpus, csv_path, clip_column, label_column)
+    with corpus.staged(staged_labels=staged):
+        dup = corpus.q.labels.conflicting_labels()
+        if dup:
+            raise MocapdbError(f"{csv_path}: clip {dup[0]!r} has more than one label in the CSV")
+        unknown = corpus.q.labels.unknown_clips()
+        with corpus.transaction():
+            corpus.q.labels.delete_source(source=source)
+            corpus.q.labels.insert_known(source=source)
+        n = corpus.q.labels.source_size(source=source)
+    return LabelImport(source=source, imported=n, unknown=unknown, blank=[int(b) for b in blank])
+
+
+def label_changes(
+    corpus: Corpus,
+    csv_path,
+    *,
+    clip_column: str = "clip_id",
+    label_column: str = "class",
+    source: str,
+) -> dict[str, int]:
+    """How the CSV's labels of the corpus's clips differ from the stored set ``source``,
+    without importing them: clips ``added`` (in the CSV only), ``removed`` (stored only) and
+    ``changed`` (another label). All 0: the same labels. Raises as :func:`import_labels`."""
+    csv_path = Path(csv_path)
+    staged, _ = _read_csv(corpus, csv_path, clip_column, label_column)
+    with corpus.staged(staged_labels=staged):
+        dup = corpus.q.labels.conflicting_labels()
+    if dup:
+        raise MocapdbError(f"{csv_path}: clip {dup[0]!r} has more than one label in the CSV")
+    known = set(corpus.q.labels.known_clip_ids())
+    new = {
+        c: lab
+        for c, lab in zip(
+            *(staged.column(k).to_pylist() for k in ("clip_id", "label")), strict=True
+        )
+        if c in known
+    }
+    old = dict(corpus.q.labels.source_labels(source=source))
+    return {
+        "added": len(new.keys() - old.keys()),
+        "removed": len(old.keys() - new.keys()),
+        "changed": sum(new[c] != old[c] for c in new.keys() & old.keys()),
+    }
+
+
+def _read_csv(corpus: Corpus, csv_path: Path, clip_column: str, label_column: str):
+    """The CSV's (clip_id, label) rows as Arrow, checked, and the lines of its blank rows."""
     try:
         columns = corpus.q.labels.csv_columns(path=str(csv_path))
     except MocapdbError as e:
@@ -62,16 +110,7 @@ def import_labels(
             f"{csv_path}: clip {clip!r} is labelled {UNKNOWN!r}, the decision predictions "
             "give a clip unlike every class: name that class otherwise"
         )
-    with corpus.staged(staged_labels=staged):
-        dup = corpus.q.labels.conflicting_labels()
-        if dup:
-            raise MocapdbError(f"{csv_path}: clip {dup[0]!r} has more than one label in the CSV")
-        unknown = corpus.q.labels.unknown_clips()
-        with corpus.transaction():
-            corpus.q.labels.delete_source(source=source)
-            corpus.q.labels.insert_known(source=source)
-        n = corpus.q.labels.source_size(source=source)
-    return LabelImport(source=source, imported=n, unknown=unknown, blank=[int(b) for b in blank])
+    return staged, blank
 
 
 def _ident(name: str) -> str:
