@@ -67,6 +67,12 @@ class Method:
         reps = [est.pose_representation, est.velocity_representation]
         return [r for r in reps if r is not None]
 
+    def encoder_names(self, est) -> list[str]:
+        """The names :meth:`encoders` will give the fitted ``est``'s encoders, known before
+        the fit (so training can refuse to overwrite a codebook set it does not own)."""
+        streams = ["pose"] + (["velocity"] if est.velocity_representation is not None else [])
+        return [f"{stream}{k}" for k in range(est.n_codebooks) for stream in streams]
+
     def encoders(self, est) -> dict:
         """name -> fitted CodebookEncoder (``pose0``, ``velocity0``, ... in fit order)."""
         out, seen = {}, {}
@@ -197,6 +203,9 @@ class Paper(Method):
 
     def representations(self, est) -> list[str]:
         return [est.representation]
+
+    def encoder_names(self, est) -> list[str]:
+        return ["strings"]
 
     def encoders(self, est) -> dict:
         return {"strings": est.encoder_}

@@ -12,6 +12,17 @@ DELETE FROM codebook_sets WHERE codebook_id = $codebook_id;
 INSERT INTO codebook_sets BY NAME SELECT *, now()::TIMESTAMP AS created_at FROM staged_set;
 INSERT INTO codebooks BY NAME SELECT * FROM staged_nodes;
 
+-- name: drop_set -> write
+-- A codebook set, its trees and what was encoded with it go (a re-trained model's sets it
+-- no longer has: left behind, they would look like a user's own).
+DELETE FROM frame_codes WHERE codebook_id = $codebook_id;
+DELETE FROM motion_strings WHERE codebook_id = $codebook_id;
+DELETE FROM neighbors WHERE codebook_id = $codebook_id;
+DELETE FROM subclip_index WHERE codebook_id = $codebook_id;
+DELETE FROM pose_histograms WHERE codebook_id = $codebook_id;
+DELETE FROM codebooks WHERE codebook_id = $codebook_id;
+DELETE FROM codebook_sets WHERE codebook_id = $codebook_id;
+
 -- name: codebook_ids -> column
 -- Every stored codebook set, by name.
 SELECT codebook_id FROM codebook_sets ORDER BY 1;

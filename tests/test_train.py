@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 from conftest import copy_db
+from factories import write, write_clip
 
 import mocapdb
 from mocapdb.cli import main
@@ -327,3 +328,83 @@ def test_model_row_shows_its_threshold_and_calibration(trained):
     finally:
         plain.close()
     assert "portable+center" in reps and disagree == 0
+
+
+@pytest.fixture
+def small_db(tmp_path):
+    """Six synthetic clips of two classes, ingested and labelled (source 'two')."""
+    rows = []
+    for i in range(1, 7):
+        write_clip(tmp_path / "data", f"0{i % 3 + 1}_0{i}", n_frames=60, seed=i)
+        rows.append(f"0{i % 3 + 1}_0{i},{'walk' if i % 2 else 'run'}\n")
+    db = str(tmp_path / "m.duckdb")
+    assert CliRunner().invoke(main, ["ingest", str(tmp_path / "data"), "--db", db]).exit_code == 0
+    csv = write(tmp_path / "two.csv", "clip_id,class\n" + "".join(rows))
+    assert CliRunner().invoke(main, ["labels", "import", str(csv), "--db", db]).exit_code == 0
+    return db
+
+
+def _codebook_state(db, codebook_id):
+    con = duckdb.connect(db, read_only=True)
+    try:
+        return con.execute(
+            "SELECT (SELECT created_at FROM codebook_sets WHERE codebook_id = $1),"
+            " (SELECT count(*) FROM frame_codes WHERE codebook_id = $1)",
+            [codebook_id],
+        ).fetchone()
+    finally:
+        con.close()
+
+
+def test_train_refuses_to_replace_a_users_codebook_named_like_its_trees(small_db, monkeypatch):
+    # A user's own set named as model x's first pose tree would be (x:pose0): training x
+    # replaced it, and dropped what was encoded with it.
+    fit = ["codebook", "fit", "--db", small_db, "--codebook", "x:pose0", "--levels", "2", "-q"]
+    assert CliRunner().invoke(main, fit).exit_code == 0
+    r = CliRunner().invoke(main, ["encode", "--db", small_db, "--codebook", "x:pose0", "-q"])
+    assert r.exit_code == 0, r.output
+    before = _codebook_state(small_db, "x:pose0")
+    assert before[1] > 0
+
+    def no_fit(task):
+        raise AssertionError("the refusal must come before any fitting")
+
+    with monkeypatch.context() as m:
+        m.setattr("mocapdb.pipeline.train.fit_task", no_fit)
+        r = CliRunner().invoke(main, ["train", "--db", small_db, "--model", "x"])
+    assert r.exit_code == 1 and isinstance(r.exception, SystemExit), repr(r.exception)
+    assert r.stderr.strip().splitlines() == [
+        "Error: codebook 'x:pose0' exists and is a codebook of your own: training model 'x' "
+        "would replace it (a model stores its trees as <model>:pose0, <model>:velocity0, ...); "
+        "pick another --model name"
+    ]
+    assert _codebook_state(small_db, "x:pose0") == before
+    r = CliRunner().invoke(main, ["query", "--db", small_db, "SELECT count(*) FROM models"])
+    assert r.output.split("\n")[2].strip() == "0"
+
+
+def test_retraining_a_model_replaces_its_own_codebooks(small_db):
+    train = ["train", "--db", small_db, "--model", "y"]
+    r = CliRunner().invoke(main, train)
+    assert r.exit_code == 0, r.output
+    trees = _codebook_ids(small_db)
+    assert trees[:2] == ["y:pose0", "y:pose1"] and len(trees) == 6  # 3 sets of 2 streams
+    first = _codebook_state(small_db, "y:pose0")
+    r = CliRunner().invoke(main, train)
+    assert r.exit_code == 0, r.output
+    assert _codebook_state(small_db, "y:pose0")[0] > first[0]
+    # Another method's trees replace the old ones, which go: left behind, nothing would own
+    # them, and training y with the first method again would take them for a user's own.
+    for method, codebooks in (("D", ["y:strings"]), ("improved", trees)):
+        r = CliRunner().invoke(main, [*train, "--method", method])
+        assert r.exit_code == 0, r.output
+        assert _codebook_ids(small_db) == codebooks
+
+
+def _codebook_ids(db):
+    con = duckdb.connect(db, read_only=True)
+    try:
+        rows = con.execute("SELECT codebook_id FROM codebook_sets ORDER BY 1").fetchall()
+        return [i for (i,) in rows]
+    finally:
+        con.close()

@@ -44,6 +44,10 @@ from mocapdb.pipeline.train import train_model
 def train(db_path, model, method, labels_source, random_state, representation):
     """Train a classifier on the labelled clips and store it in the database.
 
+    Its trees are stored as codebook sets MODEL:pose0, MODEL:velocity0, ... (MODEL:strings
+    for Methods A-D). Re-training MODEL replaces them; a codebook of those names that is
+    not the model's (one of your own) is refused before any fitting.
+
     \b
     Example:
         mocapdb train --db mocap.duckdb --labels-source hdm05 --model hdm05

@@ -56,6 +56,22 @@ def check_name(name: str, what: str, error: type[MocapdbError] = CodebookError) 
     return name
 
 
+def string_codebook(model: str) -> str:
+    """The id of the full-body string codebook ``mocapdb run`` fits for ``model``."""
+    return f"{model}:strings"
+
+
+def codebook_owner(corpus: Corpus, codebook_id: str) -> str | None:
+    """The model a codebook set belongs to: one of its trees (``models.codebook_ids``) or
+    the string codebook the job fits for it (even before it is fitted); None for a set of
+    the user's own."""
+    owner = corpus.q.models.codebook_owner(codebook_id=codebook_id)
+    if owner is None:
+        models = corpus.q.models.model_names()
+        owner = next((m for m in models if string_codebook(m) == codebook_id), None)
+    return owner
+
+
 def part_columns(parts_of_columns: np.ndarray, part: str) -> np.ndarray:
     """Column indices of a part ('full' = all of them)."""
     if part == "full":
@@ -175,6 +191,14 @@ def parse_representation(name: str) -> Representation:
 
 def store_codebooks(corpus: Corpus, row: dict, trees: dict[str, TSVQTree]) -> None:
     """Replace the set ``row['codebook_id']`` by ``row`` and its trees, in one transaction."""
+    with corpus.transaction():
+        write_codebooks(corpus, row, trees)
+    invalidate(row["codebook_id"])
+
+
+def write_codebooks(corpus: Corpus, row: dict, trees: dict[str, TSVQTree]) -> None:
+    """:func:`store_codebooks` inside the caller's transaction (a model stores its sets and
+    its row in one); the caller invalidates the cached trees once it has committed."""
     nodes = []
     for part, tree in trees.items():
         r = tree.to_rows()
@@ -194,12 +218,10 @@ def store_codebooks(corpus: Corpus, row: dict, trees: dict[str, TSVQTree]) -> No
                 }
             )
         )
-    with (
-        corpus.staged(staged_set=pa.Table.from_pylist([row]), staged_nodes=pa.concat_tables(nodes)),
-        corpus.transaction(),
+    with corpus.staged(
+        staged_set=pa.Table.from_pylist([row]), staged_nodes=pa.concat_tables(nodes)
     ):
         corpus.q.codebooks.replace_set(codebook_id=row["codebook_id"])
-    invalidate(row["codebook_id"])
 
 
 def codebook_set(corpus: Corpus, codebook_id: str) -> dict:

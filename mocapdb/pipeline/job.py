@@ -26,7 +26,13 @@ from pathlib import Path
 from mocapdb.artifacts import import_loader
 from mocapdb.corpus import Corpus
 from mocapdb.errors import CodebookError, MocapdbError, ModelError
-from mocapdb.pipeline.codebooks import FitParams, check_name, fit_codebooks
+from mocapdb.pipeline.codebooks import (
+    FitParams,
+    check_name,
+    codebook_owner,
+    fit_codebooks,
+    string_codebook,
+)
 from mocapdb.pipeline.encode import encode_clips
 from mocapdb.pipeline.executors import SERIAL, Executor, ExecutorSpec
 from mocapdb.pipeline.frames import all_clips
@@ -62,21 +68,6 @@ class JobReport:
         self.steps.append(text)
         if progress:
             progress(text)
-
-
-def string_codebook(model: str) -> str:
-    return f"{model}:strings"
-
-
-def codebook_owner(corpus: Corpus, codebook_id: str) -> str | None:
-    """The model a codebook set belongs to: one of its trees (``models.codebook_ids``) or
-    the string codebook this job fits for it (even before it is fitted); None for a set of
-    the user's own."""
-    owner = corpus.q.models.codebook_owner(codebook_id=codebook_id)
-    if owner is None:
-        models = corpus.q.models.model_names()
-        owner = next((m for m in models if string_codebook(m) == codebook_id), None)
-    return owner
 
 
 def check_user_codebook(corpus: Corpus, codebook_id: str) -> str:

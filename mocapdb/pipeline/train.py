@@ -23,15 +23,22 @@ from mocapdb.errors import ModelError, known_or_hint
 from mocapdb.kernels.portable import JOINTS as PORTABLE_JOINTS
 from mocapdb.models.registry import DEFAULT_METHOD
 from mocapdb.models.registry import method as method_of
-from mocapdb.pipeline.codebooks import check_name, parse_representation, store_codebooks
+from mocapdb.pipeline.codebooks import (
+    check_name,
+    codebook_owner,
+    parse_representation,
+    write_codebooks,
+)
 from mocapdb.pipeline.dataset import DatasetFiles, dataset_files, labelled_clips
 from mocapdb.pipeline.frames import Layouts, clip_subjects
+from mocapdb.udfs.tsvq_udf import invalidate
 
 __all__ = [
     "DEFAULT_METHOD",
     "FitTask",
     "Fitted",
     "TrainResult",
+    "check_codebooks_free",
     "check_model_name",
     "fit_task",
     "load_model",
@@ -130,6 +137,8 @@ def plan_training(
     if representation is not None:
         parse_representation(representation)
     est = kind.build(random_state, representation)
+    # Before any fitting: a refusal after minutes of it would waste them.
+    check_codebooks_free(corpus, model, [f"{model}:{n}" for n in kind.encoder_names(est)])
     # The second view poses every training skeleton, or is left out.
     one_view = getattr(est, "novelty_view", None) is not None and not _rigged(corpus, labels_source)
     if one_view:
@@ -146,12 +155,15 @@ def plan_training(
 
 
 def store_model(corpus: Corpus, model: str, task: FitTask, fitted: Fitted) -> TrainResult:
-    """Store a fitted model: its artefact file, its codebook sets and its ``models`` row
-    (replacing an older one, whose file is then removed)."""
+    """Store a fitted model: its artefact file, then its codebook sets and its ``models`` row
+    in one transaction (replacing an older model, whose file is then removed)."""
     kind, est = method_of(task.method), fitted.estimator
+    sets = _encoder_sets(model, kind, est, task, fitted)
+    codebook_ids = [row["codebook_id"] for row, _ in sets]
+    # Checked again on the names the fit gave, where they are written.
+    check_codebooks_free(corpus, model, codebook_ids)
     # The file first: writing it takes a second or two, with the database left to readers.
     file_name, sha = artifacts.save(est, corpus.models_dir, model)
-    codebook_ids = _store_encoders(corpus, model, kind, est, task, fitted)
     params = {k: _jsonable(v) for k, v in est.get_params().items()}
     trust = kind.trust(est)
     model_row = pa.Table.from_pylist(
@@ -176,8 +188,19 @@ def store_model(corpus: Corpus, model: str, task: FitTask, fitted: Fitted) -> Tr
         ]
     )
     old = corpus.q.models.model_row(model=model)
+    # The old model's sets the new one does not have (another method, fewer codebooks) go
+    # with it: left behind, nothing would own them and they would pass for a user's own.
+    dropped = [] if old is None else [c for c in old["codebook_ids"] if c not in codebook_ids]
+    # One transaction: sets stored without their row (a kill between the two) would be
+    # owned by no model, and the next training of the model would refuse them.
     with corpus.staged(staged_model=model_row), corpus.transaction():
+        for row, trees in sets:
+            write_codebooks(corpus, row, trees)
+        for codebook_id in dropped:
+            corpus.q.codebooks.drop_set(codebook_id=codebook_id)
         corpus.q.models.replace_model(model=model)
+    for codebook_id in codebook_ids + dropped:
+        invalidate(codebook_id)
     if old is not None and old["artifact_file"] != file_name:
         artifacts.remove(corpus.models_dir, old["artifact_file"])  # the re-trained one
     return TrainResult(
@@ -190,13 +213,32 @@ def store_model(corpus: Corpus, model: str, task: FitTask, fitted: Fitted) -> Tr
     )
 
 
-def _store_encoders(corpus, model, kind, est, task: FitTask, fitted: Fitted) -> list[str]:
-    """The estimator's TSVQ trees as codebook sets ``<model>:<name>``; their ids."""
-    ids = []
+def check_codebooks_free(corpus: Corpus, model: str, codebook_ids) -> None:
+    """Refuse to train ``model`` if it would replace one of ``codebook_ids`` that exists and
+    is not its own: a user's set named like a model's tree (``mocapdb codebook fit --codebook
+    X:pose0``) would be overwritten, with what was encoded with it. Its own sets (a re-train
+    under the same name) are replaced as before."""
+    for codebook_id in codebook_ids:
+        if not corpus.q.job.codebook_exists(codebook_id=codebook_id):
+            continue
+        owner = codebook_owner(corpus, codebook_id)
+        if owner == model:
+            continue
+        whose = "a codebook of your own" if owner is None else f"model {owner!r}'s"
+        raise ModelError(
+            f"codebook {codebook_id!r} exists and is {whose}: training model {model!r} would "
+            "replace it (a model stores its trees as <model>:pose0, <model>:velocity0, ...); "
+            "pick another --model name"
+        )
+
+
+def _encoder_sets(model, kind, est, task: FitTask, fitted: Fitted) -> list[tuple[dict, dict]]:
+    """The estimator's TSVQ trees as codebook sets ``<model>:<name>``: (codebook_sets row,
+    part -> tree) each."""
+    sets = []
     for name, enc in kind.encoders(est).items():
-        cb_id = f"{model}:{name}"
         row = {
-            "codebook_id": cb_id,
+            "codebook_id": f"{model}:{name}",
             "representation": enc.representation,
             "parts": list(enc.trees_),
             "depth": max(enc.depths_.values()),
@@ -208,9 +250,8 @@ def _store_encoders(corpus, model, kind, est, task: FitTask, fitted: Fitted) -> 
             "n_frames": fitted.n_frames[enc.representation],
             "fit_seconds": fitted.fit_seconds,
         }
-        store_codebooks(corpus, row, dict(enc.trees_))
-        ids.append(cb_id)
-    return ids
+        sets.append((row, dict(enc.trees_)))
+    return sets
 
 
 def _rigged(corpus: Corpus, labels_source: str | None) -> bool:
