@@ -2,8 +2,10 @@
 
 Naming rules of the corpora we know (CMU ``NN_TT.amc`` with ``NN.asf``; HDM05
 ``HDM_xx_<motion>_NNN_120.amc`` with ``HDM_xx.asf``) pair a motion with its skeleton; for
-anything else the caller names the ASF. Frame rates come from a ``--fps`` option, else from a
-clips CSV (columns ``clip_id`` and ``fps``) found beside the files, else 120.
+anything else the caller names the ASF. A named ASF never silently loses to the rules: a
+file they pair with another skeleton is refused (see :func:`plan`). Frame rates come from
+a ``--fps`` option, else from a clips CSV (columns ``clip_id`` and ``fps``) found beside the
+files, else 120.
 """
 
 from __future__ import annotations
@@ -18,7 +20,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mocapdb.errors import ParseError
-from mocapdb.ingest.limits import open_regular
+from mocapdb.ingest.asf import read_asf
+from mocapdb.ingest.limits import DEFAULT_LIMITS, ReadLimits, open_regular
 
 DEFAULT_FPS = 120.0
 MAX_FPS = 100_000.0  # beyond any capture system; a typo, not a rate
@@ -259,10 +262,18 @@ def plan(
     fps: float | None = None,
     corpus: str | None = None,
     paired_before: Callable[[Path], tuple[str, str] | None] | None = None,
+    limits: ReadLimits = DEFAULT_LIMITS,
 ) -> tuple[list[ClipSource], list[ParseError]]:
     """Pair every AMC under ``paths`` with its skeleton: by the naming rules, else ``asf``,
     else ``paired_before(path)`` (the (subject, ASF path) a stored clip of that file was
     paired with, or None).
+
+    A file the naming rules pair while ``asf`` is given must find the same skeleton there
+    (the same file, or one that parses the same: CRLF and comments do not count), else it
+    is refused. ``asf`` does not win: it is the skeleton of the files no rule pairs, and a
+    folder often holds both; winning, it would give every CMU/HDM05 subject of the run its
+    bone lengths, and a later run without it (``mocapdb run`` has no ``--asf``) would pair
+    the file by the rules again. ``limits`` bound the two ASF files read to compare them.
 
     Returns the clips to ingest and, for files that cannot be paired (no skeleton found, a
     clip id seen twice), the errors to report; those files are skipped, the rest go on.
@@ -276,6 +287,7 @@ def plan(
     # found for it; a re-run of a large corpus plans thousands of files.
     corpus_in: dict[str, str] = {}
     skeleton_in: dict[tuple[str, str | None], tuple[str | None, Path | None, list[Path]]] = {}
+    conflict_with: dict[Path, str | None] = {}  # a found ASF -> why it is not --asf's skeleton
     for f in files:
         clip_id = clip_id_of(f)
         if clip_id in seen:
@@ -305,6 +317,12 @@ def plan(
         if key not in skeleton_in:
             skeleton_in[key] = _find_skeleton(f, clip_id)
         subject, skeleton, candidates = skeleton_in[key]
+        if skeleton is not None and given_asf is not None:
+            if skeleton not in conflict_with:
+                conflict_with[skeleton] = _named_asf_conflict(given_asf, skeleton, limits)
+            if conflict_with[skeleton] is not None:
+                errors.append(ParseError(f, None, conflict_with[skeleton]))
+                continue
         if skeleton is None and given_asf is not None:
             skeleton, subject = given_asf, subject or Path(asf).stem
         if skeleton is None and paired_before is not None and (before := paired_before(f)):
@@ -333,6 +351,27 @@ def plan(
             )
         )
     return sources, errors
+
+
+def _named_asf_conflict(given: Path, found: Path, limits: ReadLimits) -> str | None:
+    """Why the ASF named by the caller is not the skeleton ``found`` by the naming rules, or
+    None when the two are the same skeleton."""
+    if given == found:
+        return None
+    try:
+        same = _content_hash(given, limits) == _content_hash(found, limits)
+    except ParseError as err:
+        return f"cannot compare --asf {given} with {found}, its skeleton by the naming rules: {err}"
+    if same:
+        return None
+    return (
+        f"--asf {given} is another skeleton than {found}, which the naming rules pair it "
+        "with: leave out --asf (it names the skeleton of files no rule pairs) or pass that file"
+    )
+
+
+def _content_hash(path: Path, limits: ReadLimits) -> str:
+    return read_asf(path, limits=limits).content_hash()
 
 
 def _subject_key(clip_id: str) -> str | None:

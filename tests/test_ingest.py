@@ -8,10 +8,12 @@ import sys
 import duckdb
 import numpy as np
 import pytest
+from click.testing import CliRunner
 from factories import SkeletonSpec, amc_text, asf_text, random_frames, write, write_clip
 from processes import kill_when, rows_at_least
 
 import mocapdb
+from mocapdb.cli import main
 from mocapdb.errors import DatabaseLockedError
 from mocapdb.pipeline.ingest import BATCH, ingest
 from mocapdb.pipeline.label_sets import import_labels
@@ -475,3 +477,57 @@ def test_a_bvh_without_channels_fails_alone(tmp_path, dbfile):
         assert r.failed == [(str(bad), None, "no channels: the hierarchy moves no joint")]
     finally:
         con.close()
+
+
+# -- --asf beside the naming rules ---------------------------------------------------------
+
+
+def _ingest_cli(*args):
+    return CliRunner().invoke(main, ["ingest", *map(str, args)])
+
+
+def test_an_asf_that_agrees_with_the_naming_rules(tmp_path):
+    data = tmp_path / "data"
+    amc, _ = write_clip(data, "05_01", n_frames=4)
+    found = (data / "asf" / "05.asf").resolve()
+    # The same skeleton elsewhere, with CRLF line endings and another comment.
+    same = write(tmp_path / "copy.asf", asf_text(comment="a copy").replace("\n", "\r\n"))
+    db = tmp_path / "m.duckdb"
+    for asf in (found, same):
+        r = _ingest_cli(amc, "--db", db, "--asf", asf, "--verify")
+        assert r.exit_code == 0, r.output
+    con = mocapdb.connect(db, read_only=True)
+    # The naming rules' pairing is the one stored: a later run without --asf agrees.
+    assert con.execute("SELECT subject, asf_path FROM clips").fetchall() == [("05", str(found))]
+    con.close()
+    r = _ingest_cli(amc, "--db", db)
+    assert r.exit_code == 0 and "unchanged 1, failed 0" in r.output, r.output
+
+
+def test_an_asf_that_conflicts_with_the_naming_rules_refuses_the_file(tmp_path):
+    # --asf was ignored without a word when the rules found a skeleton: 05_01 went in with
+    # 05.asf although the user had named another one.
+    data = tmp_path / "data"
+    paired, _ = write_clip(data, "05_01", n_frames=4)
+    other = SkeletonSpec(bones=SkeletonSpec().bones[:5])
+    asf = write(tmp_path / "actor.asf", asf_text(other))
+    write(data / "takes" / "walk.amc", amc_text(other, random_frames(other, 3)))  # no rule
+    db = tmp_path / "m.duckdb"
+    found = (data / "asf" / "05.asf").resolve()
+    expected = (
+        f"error: {paired.resolve()}: --asf {asf.resolve()} is another skeleton than {found}, "
+        "which the naming rules pair it with: leave out --asf (it names the skeleton of files "
+        "no rule pairs) or pass that file"
+    )
+    r = _ingest_cli(data, "--db", db, "--asf", asf)
+    assert r.exit_code == 1
+    assert r.stderr.strip().splitlines() == [expected]
+    assert "ingested 1, replaced 0, unchanged 0, failed 1" in r.output  # walk, with actor.asf
+    con = mocapdb.connect(db, read_only=True)
+    assert con.execute("SELECT clip_id, subject FROM clips").fetchall() == [("walk", "actor")]
+    con.close()
+    # Once ingested by the rules, the file is still refused with a conflicting --asf, not
+    # skipped as unchanged.
+    assert _ingest_cli(data, "--db", db).exit_code == 0
+    r = _ingest_cli(paired, "--db", db, "--asf", asf)
+    assert r.exit_code == 1 and r.stderr.strip().splitlines() == [expected], r.output

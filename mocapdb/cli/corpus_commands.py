@@ -51,7 +51,8 @@ def _checked(check, hint: str):
 @click.option(
     "--asf",
     type=click.Path(dir_okay=False),
-    help="Skeleton for AMC files that the CMU/HDM05 naming rules cannot pair.",
+    help="Skeleton for AMC files that the CMU/HDM05 naming rules cannot pair (a file they "
+    "pair with another skeleton is refused).",
 )
 @click.option(
     "--fps",

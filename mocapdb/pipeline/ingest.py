@@ -131,6 +131,7 @@ def ingest(
         fps=fps,
         corpus=corpus,
         paired_before=lambda f: stored_pairings().get(str(f)),
+        limits=limits,
     )
     if errors:
         commit_batch(db, [], [], failures=[(e.path, e.line, e.reason) for e in errors])
