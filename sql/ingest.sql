@@ -59,5 +59,31 @@ UPDATE clips SET file_size = $size, file_mtime_ns = $mtime_ns, file_inode = $ino
 WHERE clip_id = $clip_id;
 
 -- name: stored_subjects -> rows
--- Every stored subject's skeleton: what a new file of that subject must match.
-SELECT subject, content_hash, bone_order, source_path FROM skeletons;
+-- Every stored subject's skeleton: what a new file of that subject must match, and the
+-- sha256 of the file it was read from (an ASF edited in place no longer has it).
+SELECT subject, content_hash, bone_order, source_path, sha256 FROM skeletons;
+
+-- name: subject_clip_count -> value
+-- How many stored clips a subject has.
+SELECT count(*) FROM clips WHERE subject = $subject;
+
+-- name: replace_skeleton -> write
+-- An edited ASF adopted for its subject (ingest --replace): the staged rows replace the
+-- subject's skeleton, and what was computed from its clips' features with the old one goes
+-- (bone axes and lengths feed the features). The frames stay: the adopted skeleton has the
+-- DOFs they were read with.
+DELETE FROM frame_codes WHERE clip_id IN (SELECT clip_id FROM clips WHERE subject = $subject);
+DELETE FROM motion_strings WHERE clip_id IN (SELECT clip_id FROM clips WHERE subject = $subject);
+DELETE FROM pose_histograms WHERE clip_id IN (SELECT clip_id FROM clips WHERE subject = $subject);
+DELETE FROM scores WHERE clip_id IN (SELECT clip_id FROM clips WHERE subject = $subject);
+DELETE FROM predictions WHERE clip_id IN (SELECT clip_id FROM clips WHERE subject = $subject);
+DELETE FROM clip_vectors WHERE clip_id IN (SELECT clip_id FROM clips WHERE subject = $subject);
+DELETE FROM segments WHERE clip_id IN (SELECT clip_id FROM clips WHERE subject = $subject);
+DELETE FROM neighbors WHERE clip_id IN (SELECT clip_id FROM clips WHERE subject = $subject)
+    OR neighbor_id IN (SELECT clip_id FROM clips WHERE subject = $subject);
+DELETE FROM skeleton_dofs WHERE subject = $subject;
+DELETE FROM skeleton_bones WHERE subject = $subject;
+DELETE FROM skeletons WHERE subject = $subject;
+INSERT INTO skeletons BY NAME SELECT *, now()::TIMESTAMP AS ingested_at FROM staged_skeletons;
+INSERT INTO skeleton_bones BY NAME SELECT * FROM staged_bones;
+INSERT INTO skeleton_dofs BY NAME SELECT * FROM staged_dofs;

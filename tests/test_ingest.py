@@ -9,13 +9,21 @@ import duckdb
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from factories import SkeletonSpec, amc_text, asf_text, random_frames, write, write_clip
+from factories import (
+    SMALL_BONES,
+    SkeletonSpec,
+    amc_text,
+    asf_text,
+    random_frames,
+    write,
+    write_clip,
+)
 from processes import kill_when, rows_at_least
 
 import mocapdb
 from mocapdb.cli import main
 from mocapdb.errors import DatabaseLockedError
-from mocapdb.pipeline.ingest import BATCH, ingest
+from mocapdb.pipeline.ingest import BATCH, ingest, sha256_of
 from mocapdb.pipeline.label_sets import import_labels
 
 
@@ -531,3 +539,115 @@ def test_an_asf_that_conflicts_with_the_naming_rules_refuses_the_file(tmp_path):
     assert _ingest_cli(data, "--db", db).exit_code == 0
     r = _ingest_cli(paired, "--db", db, "--asf", asf)
     assert r.exit_code == 1 and r.stderr.strip().splitlines() == [expected], r.output
+
+
+# -- an ASF edited in place ------------------------------------------------------------------
+
+
+def _rows(db):
+    """What an ingest writes, counted (duplicates would show), and subject 05's skeleton."""
+    con = duckdb.connect(str(db), read_only=True)
+    try:
+        return con.execute("""
+            SELECT (SELECT list(clip_id ORDER BY clip_id) FROM clips),
+                   (SELECT count(*) FROM skeletons), (SELECT count(*) FROM skeleton_bones),
+                   (SELECT count(*) FROM skeleton_dofs), (SELECT count(*) FROM ingest_failures),
+                   (SELECT sha256 FROM skeletons WHERE subject = '05'),
+                   (SELECT length FROM skeleton_bones WHERE subject = '05' AND bone = 'ltibia')
+        """).fetchone()
+    finally:
+        con.close()
+
+
+def _edited_corpus(tmp_path, edit):
+    """Two clips of subject 05 ingested, encoded with a codebook; then its ASF edited in place
+    by ``edit`` (text -> text) and a new clip 05_03 written for the edited skeleton."""
+    data, db = tmp_path / "data", tmp_path / "m.duckdb"
+    for i in (1, 2):
+        write_clip(data, f"05_0{i}", n_frames=8, seed=i)
+    assert _ingest_cli(data, "--db", db).exit_code == 0
+    for args in (["codebook", "fit", "--levels", "2", "-q"], ["encode", "-q"]):
+        r = CliRunner().invoke(main, [*args, "--db", str(db), "--codebook", "cb"])
+        assert r.exit_code == 0, r.output
+    before = _rows(db)
+    asf = (data / "asf" / "05.asf").resolve()
+    text, spec = edit(asf.read_text())
+    asf.write_text(text)
+    write(data / "amc" / "05_03.amc", amc_text(spec, random_frames(spec, 5, seed=3)))
+    return data, db, asf, before
+
+
+def _longer_tibia(text):
+    assert text.count("length 4.5\n") == 1  # ltibia's (see factories.asf_text)
+    return text.replace("length 4.5\n", "length 4.75\n"), SkeletonSpec()
+
+
+def _codes_of_05(db):
+    con = duckdb.connect(str(db), read_only=True)
+    try:
+        return con.execute(
+            "SELECT count(*) FROM frame_codes WHERE clip_id IN ('05_01', '05_02')"
+        ).fetchone()[0]
+    finally:
+        con.close()
+
+
+def test_an_asf_edited_in_place_is_noticed_and_adopted_only_with_replace(tmp_path):
+    # The edited ASF was never read again: its rows stayed the old ones, and 05_03 was
+    # refused with "subject '05' already has a different skeleton (X); X does not match it".
+    data, db, asf, before = _edited_corpus(tmp_path, _longer_tibia)
+    assert before[0] == ["05_01", "05_02"] and before[6] == 4.5 and _codes_of_05(db) > 0
+    amc = (data / "amc" / "05_03.amc").resolve()
+    refused = [
+        f"error: {amc}: its skeleton {asf} was edited since subject '05' was stored from it, "
+        "and the subject's 2 stored clips were read with the old one: ingest again with "
+        "--replace to adopt the edited one for them too, or restore the file"
+    ]
+    for _ in range(2):  # refused again, nothing written twice
+        r = _ingest_cli(data, "--db", db)
+        assert r.exit_code == 1 and r.stderr.strip().splitlines() == refused, r.output
+        assert "ingested 0, replaced 0, unchanged 2, failed 1" in r.output
+        assert _rows(db) == (*before[:4], 1, *before[5:])
+        assert _codes_of_05(db) > 0  # the stored clips keep all that was computed from them
+    r = _ingest_cli(data, "--db", db, "--replace")
+    assert r.exit_code == 0, r.output
+    assert (
+        f"note: subject '05': adopted the edited skeleton {asf} for its 2 stored clips; "
+        "what was computed from them with the old one (codes, strings, histograms, "
+        "predictions, segments, neighbours) was dropped"
+    ) in r.output
+    assert "ingested 1, replaced 0, unchanged 2, failed 0" in r.output
+    after = _rows(db)
+    assert after == (["05_01", "05_02", "05_03"], *before[1:4], 0, sha256_of(asf), 4.75)
+    assert _codes_of_05(db) == 0
+    # Idempotent: with or without --replace, a re-run changes nothing and says nothing.
+    for extra in ([], ["--replace"]):
+        r = _ingest_cli(data, "--db", db, *extra)
+        assert r.exit_code == 0 and "note:" not in r.output, r.output
+        assert "ingested 0, replaced 0, unchanged 3, failed 0" in r.output
+        assert _rows(db) == after
+    con = mocapdb.connect(db, read_only=True)
+    assert_consistent(con)
+    con.close()
+
+
+def _two_dof_tibia(text):
+    bones = tuple((n, p, ("rx", "rz") if n == "ltibia" else d) for n, p, d in SMALL_BONES)
+    spec = SkeletonSpec(bones=bones)
+    return asf_text(spec), spec
+
+
+def test_an_asf_edited_in_its_dofs_is_refused_even_with_replace(tmp_path):
+    data, db, asf, before = _edited_corpus(tmp_path, _two_dof_tibia)
+    amc = (data / "amc" / "05_03.amc").resolve()
+    head = (
+        f"error: {amc}: its skeleton {asf} was edited since subject '05' was stored from it, "
+        "and the subject's 2 stored clips were read with the old one; the edit changes DOFs "
+        "(bone 'ltibia': rx -> rx rz), so those clips cannot adopt it"
+    )
+    tail = ": restore the file, or ingest the edited skeleton's clips into another database"
+    for extra, why in (([], ""), (["--replace"], ", even with --replace")):
+        r = _ingest_cli(data, "--db", db, *extra)
+        assert r.exit_code == 1 and r.stderr.strip().splitlines() == [head + why + tail]
+        assert _rows(db) == (*before[:4], 1, *before[5:])
+        assert _codes_of_05(db) > 0

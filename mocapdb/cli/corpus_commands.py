@@ -63,7 +63,8 @@ def _checked(check, hint: str):
 @click.option(
     "--replace",
     is_flag=True,
-    help="Let a file replace a clip of the same id that came from another path.",
+    help="Let a file replace a clip of the same id that came from another path, and an ASF "
+    "edited in place replace its subject's stored skeleton (if its DOFs are unchanged).",
 )
 @click.option(
     "--verify",
@@ -124,6 +125,8 @@ def ingest(paths, db_path, corpus, asf, fps, replace, verify, max_mb, max_frames
     for path, line, message in report.failed:
         where = f"{path}:{line}" if line else path
         click.echo(f"error: {where}: {message}", err=True)
+    for note in report.notes:
+        click.echo(f"note: {note}")
     click.echo(report.summary())
     if not report.ok:
         sys.exit(1)

@@ -28,6 +28,7 @@ from mocapdb.errors import ParseError
 from mocapdb.ingest.limits import DEFAULT_LIMITS, ReadLimits
 from mocapdb.ingest.scan import ClipSource, plan
 from mocapdb.pipeline.clip_store import commit_batch, sweep_orphans
+from mocapdb.pipeline.edited_asf import adopt, adopted_note, find_edit, refusal
 from mocapdb.pipeline.executors import Executor
 from mocapdb.pipeline.ingest_tasks import (
     Parsed,
@@ -57,6 +58,7 @@ class IngestReport:
     unchanged: list[str] = field(default_factory=list)
     failed: list[tuple[str, int | None, str]] = field(default_factory=list)
     frames: int = 0
+    notes: list[str] = field(default_factory=list)  # what else changed (an adopted ASF)
 
     @property
     def ok(self) -> bool:
@@ -167,12 +169,15 @@ class _Run:
         self.present = present  # the frames files on disk (relative) when the run began
         self.parsed_any = False
         self.known = {r[0]: _Known(*r[1:]) for r in db.q.ingest.clip_state()}
-        self.subjects = {s: Subject(h, tuple(o), f) for s, h, o, f in db.q.ingest.stored_subjects()}
+        self.subjects = {
+            s: Subject(h, tuple(o), f, sha) for s, h, o, f, sha in db.q.ingest.stored_subjects()
+        }
         self.rows_asked: set[str] = set()  # new subjects whose first file returns its rows
         self.failed_paths = set(db.q.ingest.failed_paths())  # (few: cleared as files go in)
 
     def run(self, sources: list[ClipSource], executor: Executor) -> None:
         jobs = [self._job(src) for src in sources]
+        self._edited_skeletons(jobs)
         self.parsed_any = any(j.task is not None for j in jobs)
         if self.parsed_any:
             self.db.release()  # workers parse files: readers may open the database meanwhile
@@ -195,6 +200,36 @@ class _Run:
             if self.progress is not None:
                 for job in batch:
                     self.progress(job.src)
+
+    def _edited_skeletons(self, jobs: list[_Job]) -> None:
+        """Notice stored subjects whose ASF was edited in place (see
+        :mod:`mocapdb.pipeline.edited_asf`): adopt the edit under --replace when the stored
+        clips can take it, else give the subject's files to read the reason they are refused.
+        Only the ASFs of subjects with a file to read are hashed (under --replace, of every
+        subject of the run): a re-run with nothing new reads no skeleton."""
+        wanted = {
+            j.src.subject
+            for j in jobs
+            if j.src.format != "bvh"
+            and (j.task is not None or self.replace)
+            and j.src.subject in self.subjects
+            and self.subjects[j.src.subject].stored_from == str(j.src.asf)
+        }
+        for subject in sorted(wanted):
+            known = self.subjects[subject]
+            edit = find_edit(self.db, subject, known, self.limits)
+            if edit is None:
+                continue
+            if self.replace and edit.dof_change is None:
+                self.subjects[subject] = adopt(self.db, edit, known)
+                self.report.notes.append(adopted_note(edit))
+            else:
+                self.subjects[subject] = dataclasses.replace(
+                    known, edited=refusal(edit, self.replace)
+                )
+        for j in jobs:
+            if j.task is not None and j.task.subject is not None:
+                j.task = _with_subject(j.task, self.subjects[j.src.subject])
 
     def _job(self, src: ClipSource) -> _Job:
         old = self.known.get(src.clip_id)

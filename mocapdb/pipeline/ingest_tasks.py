@@ -40,6 +40,10 @@ class Subject:
     content_hash: str
     bone_order: tuple[str, ...]
     stored_from: str  # the skeleton file that defined it, for the mismatch message
+    sha256: str | None = None  # of that file's bytes when stored (None: decided in this run)
+    # Why a file of the subject is refused when its ASF at ``stored_from`` was edited since
+    # (set by the driver, which knows whether --replace can adopt the edit).
+    edited: str | None = None
 
 
 @dataclass(frozen=True)
@@ -138,6 +142,12 @@ def new_subject_rows(src: ClipSource, parsed: Parsed, limits: ReadLimits) -> dic
 
 
 def mismatch(src: ClipSource, known: Subject) -> str:
+    """Why ``src``, whose ASF is not the skeleton ``known`` of its subject, is refused."""
+    if known.stored_from == str(src.asf):  # the same file, edited in place
+        return known.edited or (
+            f"its skeleton {src.asf} was edited since subject {src.subject!r} was stored from "
+            "it; ingest again to learn whether --replace can adopt the edit"
+        )
     return (
         f"subject {src.subject!r} already has a different skeleton ({known.stored_from}); "
         f"{src.asf} does not match it"
