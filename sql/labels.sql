@@ -41,6 +41,7 @@ SELECT clip_id FROM staged_labels GROUP BY clip_id HAVING count(DISTINCT label) 
 SELECT count(*) FROM labels WHERE source = $source;
 
 -- name: known_clip_ids -> column
+-- Every stored clip (what a label CSV's rows are compared on).
 SELECT clip_id FROM clips;
 
 -- name: source_labels -> rows
