@@ -1,11 +1,16 @@
 """A real Dask cluster for tests: a scheduler and two single-threaded worker processes
-started as a lab would (`dask scheduler`, `dask worker`), on 127.0.0.1 only."""
+started as a lab would (`dask scheduler`, `dask worker`), on 127.0.0.1 only; and servers
+that are not a Dask scheduler, for the driver to tell apart from one."""
 
 from __future__ import annotations
 
+import contextlib
 import json
+import re
+import socket
 import subprocess
 import sys
+import threading
 import time
 from contextlib import contextmanager
 from pathlib import Path
@@ -53,3 +58,56 @@ def scheduler_with_two_workers(tmp_path: Path):
                 p.wait(timeout=20)
             except subprocess.TimeoutExpired:
                 p.kill()
+
+
+# What an HTTP server says to bytes that are not a request: the first 8 bytes ("HTTP/1.0")
+# read as a Dask frame length of 3.5e18.
+HTTP_ANSWER = b"HTTP/1.0 400 Bad request\r\nContent-Length: 0\r\n\r\n"
+
+
+@contextmanager
+def not_a_scheduler(answer: bytes | None):
+    """Yields the tcp:// address of a server on 127.0.0.1 that accepts every connection and
+    sends ``answer`` on it (None: nothing, ever), keeping it open until the block ends."""
+    server = socket.create_server(("127.0.0.1", 0))
+    accepted: list[socket.socket] = []
+
+    def serve():
+        with contextlib.suppress(OSError):  # the listening socket closed at the end
+            while True:
+                conn, _ = server.accept()
+                accepted.append(conn)
+                if answer is not None:
+                    conn.sendall(answer)
+
+    thread = threading.Thread(target=serve, daemon=True, name="not-a-scheduler")
+    thread.start()
+    try:
+        yield f"tcp://127.0.0.1:{server.getsockname()[1]}"
+    finally:
+        with contextlib.suppress(OSError):
+            server.shutdown(socket.SHUT_RDWR)  # wakes accept()
+        server.close()
+        for conn in accepted:
+            conn.close()
+        thread.join(timeout=5)
+
+
+@contextmanager
+def http_server():
+    """Yields the tcp:// address of a real ``python -m http.server`` on 127.0.0.1: it waits
+    for a request line, so to Dask's handshake it says nothing."""
+    proc = subprocess.Popen(
+        [sys.executable, "-u", "-m", "http.server", "0", "--bind", "127.0.0.1"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
+    try:
+        line = proc.stdout.readline()  # "Serving HTTP on 127.0.0.1 port N (http://...) ..."
+        port = re.search(r" port (\d+)", line)
+        assert port, f"http.server did not say its port: {line!r}"
+        yield f"tcp://127.0.0.1:{port[1]}"
+    finally:
+        proc.terminate()
+        proc.wait(timeout=20)

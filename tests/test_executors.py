@@ -5,10 +5,13 @@ stream in order, the next one running while the caller commits."""
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
+import threading
 import time
 
 import pytest
-from dask_cluster import scheduler_with_two_workers
+from dask_cluster import HTTP_ANSWER, http_server, not_a_scheduler, scheduler_with_two_workers
 
 import mocapdb
 from mocapdb.errors import MocapdbError
@@ -85,6 +88,68 @@ def test_an_unreachable_scheduler_is_one_clear_error(cmu_db):
     with pytest.raises(MocapdbError, match="cannot reach the Dask scheduler"):
         with Executor(ExecutorSpec("dask", scheduler="tcp://127.0.0.1:9", timeout_s=3)):
             pass
+
+
+def error_entering(spec: ExecutorSpec, within_s: float) -> BaseException | None:
+    """What entering an Executor of ``spec`` raises; fails if it has not ended in
+    ``within_s`` seconds (in a thread, so that a hang is a failure, not a stuck suite)."""
+    outcome = {}
+
+    def enter():
+        try:
+            with Executor(spec):
+                pass
+        except BaseException as e:
+            outcome["error"] = e
+
+    thread = threading.Thread(target=enter, daemon=True)
+    thread.start()
+    thread.join(within_s)
+    assert not thread.is_alive(), f"still connecting to {spec.scheduler} after {within_s} s"
+    return outcome.get("error")
+
+
+@pytest.mark.parametrize("answer", [None, HTTP_ANSWER], ids=["silent", "http bytes"])
+def test_a_server_that_is_not_a_scheduler_is_one_clear_error_in_time(answer):
+    """distributed bounds only the TCP connect by its timeout, not the handshake: a server
+    that accepts and never answers hung the driver for ever, and one that answers HTTP
+    bytes raised a MemoryError from Dask's frame decoding."""
+    pytest.importorskip("distributed")
+    with not_a_scheduler(answer) as address:
+        error = error_entering(ExecutorSpec("dask", scheduler=address, timeout_s=2), 2 + 15)
+    assert isinstance(error, MocapdbError), repr(error)
+    assert address in str(error) and "not a Dask scheduler" in str(error)
+
+
+@pytest.mark.parametrize(
+    "server",
+    [
+        pytest.param(http_server, id="http.server", marks=pytest.mark.slow),  # the 20 s wait
+        pytest.param(lambda: not_a_scheduler(HTTP_ANSWER), id="http bytes"),
+    ],
+)
+def test_the_cli_at_a_server_that_is_not_a_scheduler_ends_with_one_error_line(server, tmp_path):
+    """The real command, at its default timeout (no option sets it): it ends in time with
+    exit status 1 and one line naming the address, never a traceback."""
+    pytest.importorskip("distributed")
+    (tmp_path / "src").mkdir()
+    cmd = [sys.executable, "-m", "mocapdb", "ingest", str(tmp_path / "src"), "-q"]
+    cmd += ["--db", str(tmp_path / "m.duckdb")]
+    limit = ExecutorSpec().timeout_s + 15
+    with server() as address:
+        t = time.monotonic()
+        try:
+            done = subprocess.run(
+                [*cmd, "--scheduler", address], capture_output=True, text=True, timeout=limit
+            )
+        except subprocess.TimeoutExpired:
+            pytest.fail(f"mocapdb still waiting for {address} after {limit:g} s")
+    assert time.monotonic() - t < limit
+    assert done.returncode == 1, done.stderr
+    assert "Traceback" not in done.stderr, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("Error: "), done.stderr
+    assert address in lines[0] and "not a Dask scheduler" in lines[0]
 
 
 def pid_of_worker(_task):

@@ -11,7 +11,7 @@ driver writes, in short transactions.
   (``spawn``ed, so no DuckDB handle or lock of the driver is inherited).
 - ``dask``: ``dask.distributed``: an existing cluster's scheduler (``scheduler="tcp://..."``,
   e.g. one started by dask-jobqueue on SLURM), else a ``LocalCluster`` of ``workers``
-  single-threaded processes.
+  single-threaded processes (``dask_client`` reaches them).
 """
 
 from __future__ import annotations
@@ -31,6 +31,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 
 from mocapdb.errors import MocapdbError
+from mocapdb.pipeline.dask_client import dask_client
 
 KINDS = ("serial", "processes", "dask")
 
@@ -72,7 +73,7 @@ class Executor:
 
     def __enter__(self) -> Executor:
         if self.spec.kind == "dask":
-            self._client, self._cluster = _dask_client(self.spec)
+            self._client, self._cluster = dask_client(self.spec)
         return self
 
     def _processes(self, n_tasks: int) -> ProcessPoolExecutor | None:
@@ -258,28 +259,3 @@ def _worker_deaths():
         if type(e).__name__ != "KilledWorker":
             raise
         raise MocapdbError(f"Dask workers died running a task ({e}) {hint}") from e
-
-
-def _dask_client(spec: ExecutorSpec):
-    try:
-        from distributed import Client, LocalCluster  # the dask extra: loaded only if asked
-    except ImportError as e:
-        raise MocapdbError(
-            "--executor dask needs dask.distributed: pip install 'mocapdb[dask]'"
-        ) from e
-    if spec.scheduler:
-        try:
-            return Client(spec.scheduler, timeout=f"{spec.timeout_s:g}s"), None
-        except OSError as e:
-            raise MocapdbError(f"cannot reach the Dask scheduler {spec.scheduler}: {e}") from e
-    # No dashboard; the scheduler's HTTP routes (health, metrics) still listen: on a free
-    # port of this machine only (by default on :8787 of every interface, where a lab's
-    # running cluster already is: a warning, and a port open to the network).
-    cluster = LocalCluster(
-        n_workers=spec.n_workers,
-        threads_per_worker=1,
-        processes=True,
-        dashboard_address="127.0.0.1:0",
-        scheduler_kwargs={"dashboard": False},
-    )
-    return Client(cluster), cluster
