@@ -1,13 +1,22 @@
 """Bad invocations, tried as a new user would: each ends with one line on stderr and a
-non-zero exit, never a traceback, and changes nothing it should not."""
+non-zero exit, never a traceback, and changes nothing it should not. A Ctrl-C ends the
+same way, with click's "Aborted!"."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
+import click
+import duckdb
 import pytest
 from click.testing import CliRunner
 from factories import SMALL_BONES, SkeletonSpec, write, write_clip
 
+import mocapdb
 from mocapdb.cli import main
+from mocapdb.cli.app import library_errors
+from mocapdb.errors import MocapdbError
 
 
 @pytest.fixture(scope="module")
@@ -267,3 +276,77 @@ def test_codebook_fit_refuses_a_models_codebook(job_db, codebook_id, owner):
     for _ in range(2):
         r = CliRunner().invoke(main, [*fit, "mine"])
         assert r.exit_code == 0, r.output
+
+
+# A mocapdb command that sends itself SIGINT once its main thread is inside DuckDB (the
+# evidence: Corpus.execute on top of that thread's stack), not after a guessed delay.
+INTERRUPTED_IN_DUCKDB = """
+import os, signal, sys, threading, time
+from mocapdb.cli import main
+
+def interrupt_once_in_duckdb():
+    main_thread = threading.main_thread().ident
+    while True:
+        frame = sys._current_frames().get(main_thread)
+        if frame and frame.f_code.co_name == "execute" and "corpus" in frame.f_code.co_filename:
+            break
+        time.sleep(0.01)
+    time.sleep(0.3)
+    os.kill(os.getpid(), signal.SIGINT)
+
+threading.Thread(target=interrupt_once_in_duckdb, daemon=True).start()
+main(sys.argv[1:])
+"""
+
+
+def test_ctrl_c_while_duckdb_runs_a_statement_is_aborted_not_a_traceback(tmp_path):
+    """DuckDB takes a Ctrl-C that comes while it runs a statement and raises its own
+    "Query interrupted", a RuntimeError: a user's long query, or an ingest's commit, ended
+    in a traceback where any other moment gives click's "Aborted!"."""
+    db = tmp_path / "m.duckdb"
+    mocapdb.connect(db).close()
+    seconds_of_work = "SELECT sum(i) FROM range(10000000000) t(i)"  # ~10 s if not stopped
+    done = subprocess.run(
+        [sys.executable, "-c", INTERRUPTED_IN_DUCKDB, "query", "--db", str(db), seconds_of_work],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert (done.returncode, done.stderr.split()) == (1, ["Aborted!"]), done.stderr
+
+
+def wrapped(error: Exception) -> Exception:
+    """``error`` as a named statement raises it (sql/: a MocapdbError from DuckDB's)."""
+    outer = MocapdbError(f"{error} (at sql/ingest.sql:16, statement 'replace_clips')")
+    outer.__cause__ = error
+    return outer
+
+
+STREAM_INTERRUPTED = (
+    "Invalid Input Error: exporting a stream from the object registered as 'staged_clips' "
+    "failed: KeyboardInterrupt: "
+)
+
+
+@pytest.mark.parametrize(
+    ("error", "seen_as"),
+    [
+        (RuntimeError("Query interrupted"), KeyboardInterrupt),
+        (wrapped(duckdb.InterruptException("INTERRUPT Error: Interrupted!")), KeyboardInterrupt),
+        (wrapped(duckdb.InvalidInputException(STREAM_INTERRUPTED)), KeyboardInterrupt),
+        (
+            wrapped(duckdb.CatalogException("Catalog Error: Table x does not exist")),
+            click.ClickException,
+        ),
+        (duckdb.InvalidInputException("Invalid Input Error: bad value"), click.ClickException),
+        (RuntimeError("something else"), RuntimeError),
+    ],
+    ids=["query interrupted", "interrupt", "stream", "catalog", "invalid input", "other"],
+)
+def test_duckdbs_reports_of_a_ctrl_c_are_a_keyboard_interrupt(error, seen_as):
+    @library_errors
+    def command():
+        raise error
+
+    with pytest.raises(seen_as):
+        command()

@@ -60,12 +60,34 @@ def library_errors(fn):
             return fn(*args, **kwargs)
         except click.ClickException:
             raise
-        except CLEAN_ERRORS as e:
-            raise click.ClickException(_one_line(e)) from e
-        except RecursionError as e:
-            raise click.ClickException(f"input nested too deeply: {e}") from e
+        except Exception as e:
+            if _interrupted_statement(e):  # Ctrl-C: click says "Aborted!", exit 1
+                raise KeyboardInterrupt from e
+            if isinstance(e, CLEAN_ERRORS):
+                raise click.ClickException(_one_line(e)) from e
+            if isinstance(e, RecursionError):
+                raise click.ClickException(f"input nested too deeply: {e}") from e
+            raise
 
     return wrapper
+
+
+def _interrupted_statement(e: BaseException | None) -> bool:
+    """Whether ``e`` (or what it wraps: a named statement's MocapdbError) is how DuckDB
+    reports a Ctrl-C that came while it ran a statement. It takes the KeyboardInterrupt
+    and raises "Query interrupted" (a RuntimeError, which printed a traceback) or its
+    InterruptException; when the signal came while it pulled rows from Python (an Arrow
+    stream being committed), an error that quotes the KeyboardInterrupt (the text is all
+    that DuckDB keeps of an exception)."""
+    while e is not None:
+        if isinstance(e, duckdb.InterruptException):
+            return True
+        if isinstance(e, duckdb.InvalidInputException) and "KeyboardInterrupt" in str(e):
+            return True
+        if isinstance(e, RuntimeError) and str(e) == "Query interrupted":
+            return True
+        e = e.__cause__
+    return False
 
 
 def _one_line(e: BaseException) -> str:
