@@ -5,6 +5,7 @@ stream in order, the next one running while the caller commits."""
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 import threading
@@ -150,6 +151,36 @@ def test_the_cli_at_a_server_that_is_not_a_scheduler_ends_with_one_error_line(se
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("Error: "), done.stderr
     assert address in lines[0] and "not a Dask scheduler" in lines[0]
+
+
+def test_a_ctrl_c_while_a_cluster_starts_or_closes_is_raised_once_it_has():
+    """A LocalCluster whose start or close Ctrl-C cut short was left half done: Dask's exit
+    hook closed it again, 10 s later, with an AssertionError traceback. So the first SIGINT
+    waits for the end of the block; a second one is raised at once (a hang can be left)."""
+    from mocapdb.pipeline.dask_client import _ctrl_c_deferred
+
+    steps = []
+    with pytest.raises(KeyboardInterrupt):
+        with _ctrl_c_deferred(block=True):
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.2)  # a signal handled now would raise here
+            thread = threading.Thread(
+                target=lambda: steps.append(signal.pthread_sigmask(signal.SIG_BLOCK, []))
+            )
+            thread.start()
+            thread.join()
+            steps.append("the block ended")
+    assert signal.SIGINT in steps[0], "a thread started in the block takes SIGINT"
+    assert steps[1:] == ["the block ended"]
+    assert signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, [])  # restored
+    with pytest.raises(KeyboardInterrupt):
+        with _ctrl_c_deferred():
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.2)
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.2)
+            steps.append("not reached")
+    assert "not reached" not in steps
 
 
 def pid_of_worker(_task):

@@ -1,4 +1,5 @@
-"""kill -9 of the job's driver and of one of its worker processes mid-segmentation.
+"""kill -9 of the job's driver and of one of its worker processes mid-segmentation; Ctrl-C
+of an ingest on a pool and on a Dask LocalCluster.
 
 Workers never write the database; the driver commits every few results. So whichever
 process dies, the database opens, holds no partial or duplicated rows, and the next run
@@ -19,7 +20,7 @@ from pathlib import Path
 
 import pytest
 from linked_corpus import LABELLED, job_command, linked_corpus
-from processes import kill_when, line_starting, worker_pids
+from processes import kill_when, line_starting, rows_at_least, worker_pids
 
 import mocapdb
 
@@ -144,3 +145,78 @@ def test_ctrl_c_of_an_ingest_on_a_pool_ends_it_and_its_workers(data_dir, tmp_pat
     assert not [p for p in workers if Path(f"/proc/{p}").exists()], "orphan workers"
     con = mocapdb.connect(db, read_only=True)
     con.close()
+
+
+@pytest.mark.parametrize("phase", ["starting", "working"])
+@pytest.mark.parametrize("group", [True, False], ids=["ctrl-c", "driver only"])
+def test_ctrl_c_of_an_ingest_on_a_dask_local_cluster_is_one_line(data_dir, tmp_path, phase, group):
+    """Before the fix, Dask's workers printed their KeyboardInterrupt tracebacks and, closed
+    mid-task, their cancelled tasks and failed heartbeats; the driver printed asyncio's "Task
+    exception was never retrieved" for each task of the batch; a Ctrl-C as the cluster
+    started or closed left it half done (10 s more at exit, an AssertionError traceback).
+    Now, as on a pool: "Aborted!" and exit 1, soon, no worker left, every clip whole or
+    absent. The signal comes while the workers start, or once a batch is committed (the
+    next ones under way: about 1 s of work is left on a quiet machine)."""
+    pytest.importorskip("distributed")
+    db = tmp_path / "m.duckdb"
+    cmd = [sys.executable, "-m", "mocapdb", "ingest", str(data_dir / "hdm05"), "--db", str(db)]
+    proc = subprocess.Popen(
+        [*cmd, "--executor", "dask", "--workers", "2", "-q"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,  # its own process group, as a terminal's foreground job
+    )
+    try:
+        deadline = time.monotonic() + 120
+        while len(worker_pids(proc.pid)) < 2 and proc.poll() is None:
+            assert time.monotonic() < deadline, "the cluster's workers never started"
+            time.sleep(0.05)
+        workers = worker_pids(proc.pid)
+        committed = rows_at_least(db, "clips", 1)
+        while phase == "working" and not committed([]) and proc.poll() is None:
+            assert time.monotonic() < deadline, "no clip committed"
+            time.sleep(0.02)
+        time.sleep(0.3 if phase == "starting" else 0.1)
+        with contextlib.suppress(ProcessLookupError):  # it may have ended meanwhile
+            (os.killpg if group else os.kill)(proc.pid, signal.SIGINT)
+        signalled = time.monotonic()
+        err = proc.communicate(timeout=60)[1]  # a hang fails here
+        took = time.monotonic() - signalled
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert "Traceback" not in err, err
+    # Interrupted: click's one line and 1, as on a pool. Ended before the signal (a quiet
+    # machine): 0, or -SIGINT for a signal that met the interpreter's own exit.
+    assert (proc.returncode, lines) in [(1, ["Aborted!"]), (0, []), (-signal.SIGINT, [])], err
+    assert took < 8, f"{took:.1f} s from the signal to the exit"
+    gone = time.monotonic() + 10
+    while [p for p in workers if Path(f"/proc/{p}").exists()] and time.monotonic() < gone:
+        time.sleep(0.1)
+    assert not [p for p in workers if Path(f"/proc/{p}").exists()], "orphan workers"
+    clips, whole = whole_clips(db)
+    assert clips == whole, f"{clips - whole} of {clips} committed clips do not read whole"
+
+
+def whole_clips(db) -> tuple[int, int]:
+    """(clips committed, those whose Parquet file reads whole), read from the files: an
+    ingest interrupted before its end has not yet made the ``frames`` view over them (the
+    next ingest or run does)."""
+    con = mocapdb.connect(db, read_only=True)
+    try:
+        clips = con.execute("SELECT count(*) FROM clips").fetchone()[0]
+        files = [str(f) for f in sorted(con.frames_dir.glob("*/*.parquet"))]
+        if not files:
+            return clips, 0
+        whole = con.execute(
+            """SELECT count(*) FROM (SELECT clip_id, sha256, count(*) AS n
+                   FROM read_parquet(?, hive_partitioning = false) GROUP BY ALL) AS f
+               JOIN clips AS c USING (clip_id, sha256) WHERE f.n = c.n_frames""",
+            [files],
+        ).fetchone()[0]
+        return clips, whole
+    finally:
+        con.close()

@@ -1,21 +1,30 @@
 """Reaching Dask for the ``dask`` executor: a running cluster's scheduler, checked under a
-hard deadline before the client connects, or a ``LocalCluster``. ``distributed`` is the
-``dask`` extra: it is imported only here, and only when a command asks for it.
+hard deadline before the client connects, or a ``LocalCluster`` that a Ctrl-C ends with the
+driver's one line (its workers never take SIGINT and say nothing as they are closed; its
+start and its close are not cut short). ``distributed`` is the ``dask`` extra: it is
+imported only here, and only when a command asks for it.
 """
 
 from __future__ import annotations
 
 import asyncio
+import logging
+import signal
 import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
+from multiprocessing import resource_tracker
 
 from mocapdb.errors import MocapdbError
+
+_MASKS = hasattr(signal, "pthread_sigmask")  # not on Windows
 
 # Past the connect deadline, for the check as a whole: a refused or unroutable address then
 # fails on connect's own deadline first, as "cannot reach", not as "did not answer".
 ANSWER_GRACE_S = 2.0
 
 
-def dask_client(spec):
+def connect(spec):
     """(a ``distributed.Client``, the ``LocalCluster`` it runs on or None) for an
     :class:`~mocapdb.pipeline.executors.ExecutorSpec` of kind ``dask``."""
     try:
@@ -30,18 +39,125 @@ def dask_client(spec):
             client = Client(spec.scheduler, timeout=f"{spec.timeout_s:g}s")
         except OSError as e:
             raise MocapdbError(f"cannot reach the Dask scheduler {spec.scheduler}: {e}") from e
-        return client, None
-    # No dashboard; the scheduler's HTTP routes (health, metrics) still listen: on a free
-    # port of this machine only (by default on :8787 of every interface, where a lab's
-    # running cluster already is: a warning, and a port open to the network).
-    cluster = LocalCluster(
-        n_workers=spec.n_workers,
-        threads_per_worker=1,
-        processes=True,
-        dashboard_address="127.0.0.1:0",
-        scheduler_kwargs={"dashboard": False},
-    )
-    return Client(cluster), cluster
+        return _quiet_after_interrupt(client), None
+    if _MASKS:  # POSIX
+        # Started here, with this thread's mask: the first spawn starts it otherwise, which
+        # unblocks SIGINT in the spawning thread (CPython's resource_tracker): no block.
+        resource_tracker.ensure_running()
+    cluster = client = None
+    try:
+        # The cluster's event loop thread is started in the block, so it (and the threads
+        # it starts to spawn the workers, and so the workers) never takes SIGINT, not even
+        # as a worker starts; a Ctrl-C meanwhile is raised once the cluster is up (which
+        # then closes it, below).
+        with _ctrl_c_deferred(block=True):
+            # No dashboard; the scheduler's HTTP routes (health, metrics) still listen: on
+            # a free port of this machine only (by default on :8787 of every interface,
+            # where a lab's running cluster already is: a warning, and a port open to the
+            # network).
+            cluster = LocalCluster(
+                n_workers=spec.n_workers,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address="127.0.0.1:0",
+                scheduler_kwargs={"dashboard": False},
+                preload=[__name__],  # each worker runs dask_setup below as it starts
+            )
+            client = _quiet_after_interrupt(Client(cluster))
+    except BaseException:
+        close(client, cluster)  # an Executor whose __enter__ raised gets no __exit__
+        raise
+    return client, cluster
+
+
+def close(client, cluster) -> None:
+    """Close ``client``, then ``cluster`` (either may be None), Ctrl-C held back until both
+    are closed."""
+    with _ctrl_c_deferred():
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+@contextmanager
+def _ctrl_c_deferred(block: bool = False) -> Iterator[None]:
+    """Ctrl-C (SIGINT) held back until the block ends, then raised; a second one is raised
+    at once (a start or a close that hangs can still be left).
+
+    A cluster whose start or close Ctrl-C interrupts is left half done: distributed's exit
+    hook then closed it again, waited 10 s and printed an AssertionError traceback. With
+    ``block``, SIGINT is also blocked in this thread during the block, and so in the
+    threads started there, which inherit the mask, and in the processes those start; a
+    signal left pending is delivered to this thread at the end of the block. Nothing
+    changes in another thread than the main one (signal handlers are the main thread's),
+    or when SIGINT is ignored (under nohup).
+    """
+    if (
+        threading.current_thread() is not threading.main_thread()
+        or signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    ):
+        yield
+        return
+    pressed: list[int] = []
+
+    def later(signum, _frame):
+        if pressed:
+            raise KeyboardInterrupt
+        pressed.append(signum)
+
+    previous = signal.signal(signal.SIGINT, later)
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT}) if block and _MASKS else None
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        if mask is not None:  # a Ctrl-C pending on this thread goes to previous here
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+    if pressed:
+        raise KeyboardInterrupt
+
+
+def dask_setup(worker) -> None:
+    """In each worker process of our LocalCluster, as it starts (Dask's preload hook):
+    Ctrl-C left to the driver, as the process pool's workers do, and nothing logged while
+    the driver closes it.
+
+    SIGINT reaches the whole process group: an interrupted worker printed its
+    KeyboardInterrupt traceback twice (its asyncio run, then its process). The driver
+    closes the cluster on its way out, which ends the workers; a worker closed mid-task
+    then logged the tasks it cancelled and heartbeats that met a closing scheduler (a
+    traceback each). A worker is closed only when the driver is done with it (at the end
+    of a run, when it has nothing left to say) or leaves early (Ctrl-C, an error: its
+    lines were noise after the driver's own message)."""
+    from distributed.core import Status
+
+    if threading.current_thread() is threading.main_thread():  # a worker process's own loop
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    def not_closing(_record) -> bool:
+        return worker.status not in (Status.closing, Status.closed)
+
+    # On the handlers: a logger's own filters do not see its child loggers' records.
+    for handler in logging.getLogger("distributed").handlers:
+        handler.addFilter(not_closing)
+
+
+def _quiet_after_interrupt(client):
+    """``client``, its event loop told to drop distributed's ``AllExit`` sentinel.
+
+    Ctrl-C during ``client.gather`` cancels the gather, and ``distributed.utils.All``
+    watches its per-key waits only when one of them fails, not when it is cancelled:
+    closing the client then ends each orphaned wait with ``AllExit``, and asyncio printed
+    "Task exception was never retrieved" and a traceback for every task of the batch (up
+    to 128 after one Ctrl-C of an ingest). Any other error of the loop is still printed."""
+
+    def handler(loop, context):
+        if type(context.get("exception")).__name__ != "AllExit":
+            loop.default_exception_handler(context)
+
+    client.loop.asyncio_loop.set_exception_handler(handler)
+    return client
 
 
 def check_scheduler(address: str, timeout_s: float) -> None:

@@ -31,7 +31,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 
 from mocapdb.errors import MocapdbError
-from mocapdb.pipeline.dask_client import dask_client
+from mocapdb.pipeline import dask_client
 
 KINDS = ("serial", "processes", "dask")
 
@@ -73,7 +73,7 @@ class Executor:
 
     def __enter__(self) -> Executor:
         if self.spec.kind == "dask":
-            self._client, self._cluster = dask_client(self.spec)
+            self._client, self._cluster = dask_client.connect(self.spec)
         return self
 
     def _processes(self, n_tasks: int) -> ProcessPoolExecutor | None:
@@ -142,9 +142,7 @@ class Executor:
                     process.terminate()
             self._pool.shutdown(cancel_futures=True)
         if self._client is not None:
-            self._client.close()
-        if self._cluster is not None:
-            self._cluster.close()
+            dask_client.close(self._client, self._cluster)
 
     def map(self, fn: Callable, tasks: Iterable) -> Iterator:
         tasks = list(tasks)
