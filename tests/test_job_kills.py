@@ -192,7 +192,8 @@ def test_ctrl_c_of_an_ingest_on_a_dask_local_cluster_is_one_line(data_dir, tmp_p
     # Interrupted: click's one line and 1, as on a pool. Ended before the signal (a quiet
     # machine): 0, or -SIGINT for a signal that met the interpreter's own exit.
     assert (proc.returncode, lines) in [(1, ["Aborted!"]), (0, []), (-signal.SIGINT, [])], err
-    assert took < 8, f"{took:.1f} s from the signal to the exit"
+    # Typically 0.3-0.7 s; the bound is for a suite on two busy cores (a hang is minutes).
+    assert took < 30, f"{took:.1f} s from the signal to the exit"
     gone = time.monotonic() + 10
     while [p for p in workers if Path(f"/proc/{p}").exists()] and time.monotonic() < gone:
         time.sleep(0.1)
