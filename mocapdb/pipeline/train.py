@@ -162,7 +162,9 @@ def store_model(corpus: Corpus, model: str, task: FitTask, fitted: Fitted) -> Tr
     codebook_ids = [row["codebook_id"] for row, _ in sets]
     # Checked again on the names the fit gave, where they are written.
     check_codebooks_free(corpus, model, codebook_ids)
-    # The file first: writing it takes a second or two, with the database left to readers.
+    # The file first: writing it takes a second or two, with the database left to readers
+    # (the check above reopened it).
+    corpus.release()
     file_name, sha = artifacts.save(est, corpus.models_dir, model)
     params = {k: _jsonable(v) for k, v in est.get_params().items()}
     trust = kind.trust(est)
