@@ -203,21 +203,15 @@ def test_ctrl_c_of_an_ingest_on_a_dask_local_cluster_is_one_line(data_dir, tmp_p
 
 
 def whole_clips(db) -> tuple[int, int]:
-    """(clips committed, those whose Parquet file reads whole), read from the files: an
-    ingest interrupted before its end has not yet made the ``frames`` view over them (the
-    next ingest or run does)."""
+    """(clips committed, those the ``frames`` view reads whole): an ingest interrupted on
+    its first batches has made the view over the files already (it used to make it at its
+    end only, so the committed clips of a first ingest cut short were invisible there)."""
     con = mocapdb.connect(db, read_only=True)
     try:
-        clips = con.execute("SELECT count(*) FROM clips").fetchone()[0]
-        files = [str(f) for f in sorted(con.frames_dir.glob("*/*.parquet"))]
-        if not files:
-            return clips, 0
-        whole = con.execute(
-            """SELECT count(*) FROM (SELECT clip_id, sha256, count(*) AS n
-                   FROM read_parquet(?, hive_partitioning = false) GROUP BY ALL) AS f
-               JOIN clips AS c USING (clip_id, sha256) WHERE f.n = c.n_frames""",
-            [files],
-        ).fetchone()[0]
-        return clips, whole
+        return con.execute("""
+            SELECT (SELECT count(*) FROM clips),
+                   (SELECT count(*) FROM (SELECT clip_id, count(*) AS n FROM frames
+                        GROUP BY clip_id) f JOIN clips c USING (clip_id) WHERE f.n = c.n_frames)
+        """).fetchone()
     finally:
         con.close()

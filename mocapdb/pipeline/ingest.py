@@ -174,6 +174,7 @@ class _Run:
         }
         self.rows_asked: set[str] = set()  # new subjects whose first file returns its rows
         self.failed_paths = set(db.q.ingest.failed_paths())  # (few: cleared as files go in)
+        self.view_reads_files = bool(self.known)  # a database with clips has its view
 
     def run(self, sources: list[ClipSource], executor: Executor) -> None:
         jobs = [self._job(src) for src in sources]
@@ -362,6 +363,13 @@ class _Run:
         )
         for f in out.obsolete:
             f.unlink(missing_ok=True)  # a replaced clip's old file, invisible since the commit
+        if out.clips and not self.view_reads_files:
+            # The first clips of a database: the frames view was the empty one until now.
+            # Made at the end of the run only, a run killed before it left committed clips
+            # that `frames` did not show until the next ingest. The view over the files is
+            # right at any moment (it joins on committed clip rows), so it is made now.
+            self.db.refresh_frames_view()
+            self.view_reads_files = True
         for bucket, clip_id, n in out.done:
             bucket.append(clip_id)
             self.report.frames += n
