@@ -151,6 +151,7 @@ def test_the_cli_at_a_server_that_is_not_a_scheduler_ends_with_one_error_line(se
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("Error: "), done.stderr
     assert address in lines[0] and "not a Dask scheduler" in lines[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["src"]  # no database made
 
 
 def test_a_ctrl_c_while_a_cluster_starts_or_closes_is_raised_once_it_has():

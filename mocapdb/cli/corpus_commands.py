@@ -19,6 +19,7 @@ from mocapdb.cli.app import (
 )
 from mocapdb.ingest.limits import DEFAULT_LIMITS
 from mocapdb.ingest.scan import check_corpus, check_fps, find_amc_files
+from mocapdb.pipeline.dask_client import check_reachable
 from mocapdb.pipeline.executors import Executor
 from mocapdb.pipeline.export import FORMATS, export_clip
 from mocapdb.pipeline.ingest import ingest as run_ingest
@@ -102,6 +103,7 @@ def ingest(paths, db_path, corpus, asf, fps, replace, verify, max_mb, max_frames
         mocapdb ingest ../shared/data --db mocap.duckdb --executor dask \\
             --scheduler tcp://10.0.0.5:8786
     """
+    check_reachable(executor)  # before the database is made, not after
     with open_corpus(db_path, create=True) as db, Executor(executor) as workers:
         bar = progress_bar(len(find_amc_files(paths)), quiet, "clip")
         try:

@@ -17,6 +17,7 @@ from mocapdb.cli.app import (
     open_corpus,
 )
 from mocapdb.models.registry import DEFAULT_METHOD, user_methods
+from mocapdb.pipeline.dask_client import check_reachable
 from mocapdb.pipeline.job import run_job
 
 
@@ -69,6 +70,7 @@ def run_command(
         mocapdb run ../shared/data --db mocap.duckdb --model hdm05 \\
             --labels ../shared/data/hdm05/labels.csv --labels-source hdm05
     """
+    check_reachable(executor)  # before the database is made, not after
     with open_corpus(db_path, create=True) as db:
         report = run_job(
             db,

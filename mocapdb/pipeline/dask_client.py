@@ -24,15 +24,31 @@ _MASKS = hasattr(signal, "pthread_sigmask")  # not on Windows
 ANSWER_GRACE_S = 2.0
 
 
-def connect(spec):
-    """(a ``distributed.Client``, the ``LocalCluster`` it runs on or None) for an
-    :class:`~mocapdb.pipeline.executors.ExecutorSpec` of kind ``dask``."""
+def check_reachable(spec) -> None:
+    """Refuse a ``--scheduler`` that does not answer as a Dask scheduler, before a command
+    that creates its database makes one (a bad address left an empty database behind);
+    nothing to check for other executors. :func:`connect` checks again when it connects."""
+    if spec.kind != "dask" or not spec.scheduler:
+        return
+    _distributed()
+    check_scheduler(spec.scheduler, spec.timeout_s)
+
+
+def _distributed():
     try:
-        from distributed import Client, LocalCluster  # the dask extra: loaded only if asked
+        import distributed  # the dask extra: loaded only if asked
     except ImportError as e:
         raise MocapdbError(
             "--executor dask needs dask.distributed: pip install 'mocapdb[dask]'"
         ) from e
+    return distributed
+
+
+def connect(spec):
+    """(a ``distributed.Client``, the ``LocalCluster`` it runs on or None) for an
+    :class:`~mocapdb.pipeline.executors.ExecutorSpec` of kind ``dask``."""
+    distributed = _distributed()
+    Client, LocalCluster = distributed.Client, distributed.LocalCluster
     if spec.scheduler:
         check_scheduler(spec.scheduler, spec.timeout_s)
         try:
