@@ -383,6 +383,26 @@ def test_train_refuses_to_replace_a_users_codebook_named_like_its_trees(small_db
     assert r.output.split("\n")[2].strip() == "0"
 
 
+def test_the_job_refuses_to_take_a_users_codebook_for_a_new_models_strings(small_db):
+    # The job fits <model>:strings for a new model only if it is missing: a user's own set
+    # of that name was silently taken for it.
+    folder = Path(small_db).parent
+    fit = ["codebook", "fit", "--db", small_db, "--codebook", "z:strings", "--levels", "2", "-q"]
+    assert CliRunner().invoke(main, fit).exit_code == 0
+    before = _codebook_state(small_db, "z:strings")
+    run = ["run", str(folder / "data"), "--db", small_db, "--model", "z", "-q"]
+    r = CliRunner().invoke(main, [*run, "--labels", str(folder / "two.csv")])
+    assert r.exit_code == 1, r.output
+    assert r.stderr.strip().splitlines() == [
+        "Error: codebook 'z:strings' exists and is a codebook of your own: the job would take "
+        "it for model 'z''s string codebook (it fits <model>:strings for a new model); pick "
+        "another --model name"
+    ]
+    assert _codebook_state(small_db, "z:strings") == before
+    r = CliRunner().invoke(main, ["query", "--db", small_db, "SELECT count(*) FROM models"])
+    assert r.output.split("\n")[2].strip() == "0"
+
+
 def test_retraining_a_model_replaces_its_own_codebooks(small_db):
     train = ["train", "--db", small_db, "--model", "y"]
     r = CliRunner().invoke(main, train)

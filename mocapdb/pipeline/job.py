@@ -215,6 +215,7 @@ def _train_if_missing(corpus: Corpus, spec: JobSpec, rep: JobReport, progress, w
         return None
     if spec.labels_csv is None:
         raise_no_model(spec.model)
+    _refuse_a_users_string_codebook(corpus, spec.model)
     li = import_labels(
         corpus, spec.labels_csv, label_column=spec.label_column, source=spec.labels_source
     )
@@ -239,6 +240,19 @@ def _train_if_missing(corpus: Corpus, spec: JobSpec, rep: JobReport, progress, w
         progress,
     )
     return ranges
+
+
+def _refuse_a_users_string_codebook(corpus: Corpus, model: str) -> None:
+    """Before a missing model is trained: a set of the user's own named as the job names the
+    model's string codebook would be taken for it (the job fits ``<model>:strings`` only if
+    it is missing), with whatever settings it was fitted with."""
+    codebook_id = string_codebook(model)
+    if corpus.q.job.codebook_exists(codebook_id=codebook_id):
+        raise ModelError(
+            f"codebook {codebook_id!r} exists and is a codebook of your own: the job would take "
+            f"it for model {model!r}'s string codebook (it fits <model>:strings for a new "
+            "model); pick another --model name"
+        )
 
 
 def _say_if_labels_changed(corpus: Corpus, spec: JobSpec, trained_on: str, rep, progress):
