@@ -221,7 +221,8 @@ def write_codebooks(corpus: Corpus, row: dict, trees: dict[str, TSVQTree]) -> No
     with corpus.staged(
         staged_set=pa.Table.from_pylist([row]), staged_nodes=pa.concat_tables(nodes)
     ):
-        corpus.q.codebooks.replace_set(codebook_id=row["codebook_id"])
+        corpus.q.codebooks.drop_set(codebook_id=row["codebook_id"])
+        corpus.q.codebooks.insert_set()
 
 
 def codebook_set(corpus: Corpus, codebook_id: str) -> dict:
