@@ -356,6 +356,16 @@ def _codebook_state(db, codebook_id):
         con.close()
 
 
+def _assert_refused(db, r, message, codebook_id, before):
+    """``r`` ended with ``message`` alone on stderr, exit 1, the user's set as it was and no
+    model stored."""
+    assert r.exit_code == 1, r.output
+    assert r.stderr.strip().splitlines() == [message]
+    assert _codebook_state(db, codebook_id) == before
+    r = CliRunner().invoke(main, ["query", "--db", db, "SELECT count(*) FROM models"])
+    assert r.output.split("\n")[2].strip() == "0"
+
+
 def test_train_refuses_to_replace_a_users_codebook_named_like_its_trees(small_db, monkeypatch):
     # A user's own set named as model x's first pose tree would be (x:pose0): training x
     # replaced it, and dropped what was encoded with it.
@@ -372,15 +382,13 @@ def test_train_refuses_to_replace_a_users_codebook_named_like_its_trees(small_db
     with monkeypatch.context() as m:
         m.setattr("mocapdb.pipeline.train.fit_task", no_fit)
         r = CliRunner().invoke(main, ["train", "--db", small_db, "--model", "x"])
-    assert r.exit_code == 1 and isinstance(r.exception, SystemExit), repr(r.exception)
-    assert r.stderr.strip().splitlines() == [
+    assert isinstance(r.exception, SystemExit), repr(r.exception)
+    message = (
         "Error: codebook 'x:pose0' exists and is a codebook of your own: training model 'x' "
         "would replace it (a model stores its trees as <model>:pose0, <model>:velocity0, ...); "
         "pick another --model name"
-    ]
-    assert _codebook_state(small_db, "x:pose0") == before
-    r = CliRunner().invoke(main, ["query", "--db", small_db, "SELECT count(*) FROM models"])
-    assert r.output.split("\n")[2].strip() == "0"
+    )
+    _assert_refused(small_db, r, message, "x:pose0", before)
 
 
 def test_the_job_refuses_to_take_a_users_codebook_for_a_new_models_strings(small_db):
@@ -392,15 +400,12 @@ def test_the_job_refuses_to_take_a_users_codebook_for_a_new_models_strings(small
     before = _codebook_state(small_db, "z:strings")
     run = ["run", str(folder / "data"), "--db", small_db, "--model", "z", "-q"]
     r = CliRunner().invoke(main, [*run, "--labels", str(folder / "two.csv")])
-    assert r.exit_code == 1, r.output
-    assert r.stderr.strip().splitlines() == [
+    message = (
         "Error: codebook 'z:strings' exists and is a codebook of your own: the job would take "
         "it for model 'z''s string codebook (it fits <model>:strings for a new model); pick "
         "another --model name"
-    ]
-    assert _codebook_state(small_db, "z:strings") == before
-    r = CliRunner().invoke(main, ["query", "--db", small_db, "SELECT count(*) FROM models"])
-    assert r.output.split("\n")[2].strip() == "0"
+    )
+    _assert_refused(small_db, r, message, "z:strings", before)
 
 
 def test_retraining_a_model_replaces_its_own_codebooks(small_db):

@@ -44,6 +44,7 @@ from mocapdb.pipeline.segment import plan_ranges, ranges_model, segment_clips, t
 from mocapdb.pipeline.train import (
     DEFAULT_METHOD,
     base_representation,
+    check_codebooks_free,
     check_model_name,
     clips_of_other_rigs,
     fit_task,
@@ -246,13 +247,13 @@ def _refuse_a_users_string_codebook(corpus: Corpus, model: str) -> None:
     """Before a missing model is trained: a set of the user's own named as the job names the
     model's string codebook would be taken for it (the job fits ``<model>:strings`` only if
     it is missing), with whatever settings it was fitted with."""
-    codebook_id = string_codebook(model)
-    if corpus.q.job.codebook_exists(codebook_id=codebook_id):
-        raise ModelError(
-            f"codebook {codebook_id!r} exists and is a codebook of your own: the job would take "
-            f"it for model {model!r}'s string codebook (it fits <model>:strings for a new "
-            "model); pick another --model name"
-        )
+    check_codebooks_free(
+        corpus,
+        model,
+        [string_codebook(model)],
+        f"the job would take it for model {model!r}'s string codebook (it fits "
+        "<model>:strings for a new model)",
+    )
 
 
 def _say_if_labels_changed(corpus: Corpus, spec: JobSpec, trained_on: str, rep, progress):

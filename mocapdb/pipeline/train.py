@@ -215,11 +215,16 @@ def store_model(corpus: Corpus, model: str, task: FitTask, fitted: Fitted) -> Tr
     )
 
 
-def check_codebooks_free(corpus: Corpus, model: str, codebook_ids) -> None:
+def check_codebooks_free(corpus: Corpus, model: str, codebook_ids, consequence=None) -> None:
     """Refuse to train ``model`` if it would replace one of ``codebook_ids`` that exists and
     is not its own: a user's set named like a model's tree (``mocapdb codebook fit --codebook
     X:pose0``) would be overwritten, with what was encoded with it. Its own sets (a re-train
-    under the same name) are replaced as before."""
+    under the same name) are replaced as before. ``consequence`` says what would happen to
+    the set instead, where it is not replaced (the job's string codebook: taken as it is)."""
+    consequence = consequence or (
+        f"training model {model!r} would replace it (a model stores its trees as "
+        "<model>:pose0, <model>:velocity0, ...)"
+    )
     for codebook_id in codebook_ids:
         if not corpus.q.job.codebook_exists(codebook_id=codebook_id):
             continue
@@ -228,9 +233,8 @@ def check_codebooks_free(corpus: Corpus, model: str, codebook_ids) -> None:
             continue
         whose = "a codebook of your own" if owner is None else f"model {owner!r}'s"
         raise ModelError(
-            f"codebook {codebook_id!r} exists and is {whose}: training model {model!r} would "
-            "replace it (a model stores its trees as <model>:pose0, <model>:velocity0, ...); "
-            "pick another --model name"
+            f"codebook {codebook_id!r} exists and is {whose}: {consequence}; pick another "
+            "--model name"
         )
 
 
