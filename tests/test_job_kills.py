@@ -115,19 +115,9 @@ def test_ctrl_c_of_an_ingest_on_a_pool_ends_it_and_its_workers(data_dir, tmp_pat
     driver sometimes waited for ever at exit for idle workers (2 runs in 45). Workers leave
     SIGINT to the driver, which ends them on its way out."""
     db = tmp_path / "m.duckdb"
-    cmd = [sys.executable, "-m", "mocapdb", "ingest", str(data_dir / "hdm05"), "--db", str(db)]
-    proc = subprocess.Popen(
-        [*cmd, "--workers", "2", "-q"],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        start_new_session=True,  # its own process group, as a terminal's foreground job
-    )
+    proc = _ingest_in_its_own_group(data_dir, db, ["--workers", "2"], subprocess.DEVNULL)
     try:
-        deadline = time.monotonic() + 120
-        while len(worker_pids(proc.pid)) < 2 and proc.poll() is None:
-            assert time.monotonic() < deadline, "the pool never started"
-            time.sleep(0.05)
-        workers = worker_pids(proc.pid)
+        workers = _two_workers(proc, time.monotonic() + 120, "the pool never started")
         time.sleep(random.Random(seed).uniform(0, 1.5))
         with contextlib.suppress(ProcessLookupError):  # it may have ended meanwhile
             (os.killpg if group else os.kill)(proc.pid, signal.SIGINT)
@@ -139,10 +129,7 @@ def test_ctrl_c_of_an_ingest_on_a_pool_ends_it_and_its_workers(data_dir, tmp_pat
     # Any exit code (0 when the ingest ended before the signal): what matters is that it
     # ended. Before the fix, 2 of these 6 runs hung past the timeout with the machine's
     # other core busy; on a quiet machine all 6 ended either way (a timing-dependent hang).
-    gone = time.monotonic() + 10  # the pool's shutdown, or the exit-with-driver watch
-    while [p for p in workers if Path(f"/proc/{p}").exists()] and time.monotonic() < gone:
-        time.sleep(0.1)
-    assert not [p for p in workers if Path(f"/proc/{p}").exists()], "orphan workers"
+    _assert_workers_gone(workers)
     con = mocapdb.connect(db, read_only=True)
     con.close()
 
@@ -159,20 +146,11 @@ def test_ctrl_c_of_an_ingest_on_a_dask_local_cluster_is_one_line(data_dir, tmp_p
     next ones under way: about 1 s of work is left on a quiet machine)."""
     pytest.importorskip("distributed")
     db = tmp_path / "m.duckdb"
-    cmd = [sys.executable, "-m", "mocapdb", "ingest", str(data_dir / "hdm05"), "--db", str(db)]
-    proc = subprocess.Popen(
-        [*cmd, "--executor", "dask", "--workers", "2", "-q"],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,  # its own process group, as a terminal's foreground job
-    )
+    options = ["--executor", "dask", "--workers", "2"]
+    proc = _ingest_in_its_own_group(data_dir, db, options, subprocess.PIPE)
     try:
         deadline = time.monotonic() + 120
-        while len(worker_pids(proc.pid)) < 2 and proc.poll() is None:
-            assert time.monotonic() < deadline, "the cluster's workers never started"
-            time.sleep(0.05)
-        workers = worker_pids(proc.pid)
+        workers = _two_workers(proc, deadline, "the cluster's workers never started")
         committed = rows_at_least(db, "clips", 1)
         while phase == "working" and not committed([]) and proc.poll() is None:
             assert time.monotonic() < deadline, "no clip committed"
@@ -194,12 +172,39 @@ def test_ctrl_c_of_an_ingest_on_a_dask_local_cluster_is_one_line(data_dir, tmp_p
     assert (proc.returncode, lines) in [(1, ["Aborted!"]), (0, []), (-signal.SIGINT, [])], err
     # Typically 0.3-0.7 s; the bound is for a suite on two busy cores (a hang is minutes).
     assert took < 30, f"{took:.1f} s from the signal to the exit"
+    _assert_workers_gone(workers)
+    clips, whole = whole_clips(db)
+    assert clips == whole, f"{clips - whole} of {clips} committed clips do not read whole"
+
+
+def _ingest_in_its_own_group(data_dir, db, options, stderr):
+    """``mocapdb ingest`` of HDM05 with ``options``, in its own process group, as a
+    terminal's foreground job (a Ctrl-C reaches the group)."""
+    cmd = [sys.executable, "-m", "mocapdb", "ingest", str(data_dir / "hdm05"), "--db", str(db)]
+    return subprocess.Popen(
+        [*cmd, *options, "-q"],
+        stdout=subprocess.DEVNULL,
+        stderr=stderr,
+        text=True,
+        start_new_session=True,
+    )
+
+
+def _two_workers(proc, deadline, never) -> list[int]:
+    """The pids of ``proc``'s workers once two run (or it ended first)."""
+    while len(worker_pids(proc.pid)) < 2 and proc.poll() is None:
+        assert time.monotonic() < deadline, never
+        time.sleep(0.05)
+    return worker_pids(proc.pid)
+
+
+def _assert_workers_gone(workers) -> None:
+    """No worker outlives its driver by more than 10 s (the pool's shutdown, or the
+    exit-with-driver watch)."""
     gone = time.monotonic() + 10
     while [p for p in workers if Path(f"/proc/{p}").exists()] and time.monotonic() < gone:
         time.sleep(0.1)
     assert not [p for p in workers if Path(f"/proc/{p}").exists()], "orphan workers"
-    clips, whole = whole_clips(db)
-    assert clips == whole, f"{clips - whole} of {clips} committed clips do not read whole"
 
 
 def whole_clips(db) -> tuple[int, int]:
