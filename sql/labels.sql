@@ -40,10 +40,13 @@ SELECT clip_id FROM staged_labels GROUP BY clip_id HAVING count(DISTINCT label) 
 -- How many labels a source holds.
 SELECT count(*) FROM labels WHERE source = $source;
 
--- name: known_clip_ids -> column
--- Every stored clip (what a label CSV's rows are compared on).
-SELECT clip_id FROM clips;
-
--- name: source_labels -> rows
--- (clip_id, label) of one label set.
-SELECT clip_id, label FROM labels WHERE source = $source ORDER BY clip_id;
+-- name: label_changes -> row
+-- How the staged labels of stored clips differ from the label set $source: clips only in
+-- the staged rows (added), only in the set (removed), in both with another label (changed).
+WITH new AS (
+    SELECT DISTINCT clip_id, label FROM staged_labels WHERE clip_id IN (SELECT clip_id FROM clips)
+), old AS (SELECT clip_id, label FROM labels WHERE source = $source)
+SELECT (SELECT count(*) FROM new WHERE clip_id NOT IN (SELECT clip_id FROM old)) AS added,
+       (SELECT count(*) FROM old WHERE clip_id NOT IN (SELECT clip_id FROM new)) AS removed,
+       (SELECT count(*) FROM new JOIN old USING (clip_id) WHERE new.label <> old.label)
+           AS changed;

@@ -43,9 +43,6 @@ def import_labels(
     source = source or csv_path.stem
     staged, blank = _read_csv(corpus, csv_path, clip_column, label_column)
     with corpus.staged(staged_labels=staged):
-        dup = corpus.q.labels.conflicting_labels()
-        if dup:
-            raise MocapdbError(f"{csv_path}: clip {dup[0]!r} has more than one label in the CSV")
         unknown = corpus.q.labels.unknown_clips()
         with corpus.transaction():
             corpus.q.labels.delete_source(source=source)
@@ -65,30 +62,14 @@ def label_changes(
     """How the CSV's labels of the corpus's clips differ from the stored set ``source``,
     without importing them: clips ``added`` (in the CSV only), ``removed`` (stored only) and
     ``changed`` (another label). All 0: the same labels. Raises as :func:`import_labels`."""
-    csv_path = Path(csv_path)
-    staged, _ = _read_csv(corpus, csv_path, clip_column, label_column)
+    staged, _ = _read_csv(corpus, Path(csv_path), clip_column, label_column)
     with corpus.staged(staged_labels=staged):
-        dup = corpus.q.labels.conflicting_labels()
-    if dup:
-        raise MocapdbError(f"{csv_path}: clip {dup[0]!r} has more than one label in the CSV")
-    known = set(corpus.q.labels.known_clip_ids())
-    new = {
-        c: lab
-        for c, lab in zip(
-            *(staged.column(k).to_pylist() for k in ("clip_id", "label")), strict=True
-        )
-        if c in known
-    }
-    old = dict(corpus.q.labels.source_labels(source=source))
-    return {
-        "added": len(new.keys() - old.keys()),
-        "removed": len(old.keys() - new.keys()),
-        "changed": sum(new[c] != old[c] for c in new.keys() & old.keys()),
-    }
+        return corpus.q.labels.label_changes(source=source)
 
 
 def _read_csv(corpus: Corpus, csv_path: Path, clip_column: str, label_column: str):
-    """The CSV's (clip_id, label) rows as Arrow, checked, and the lines of its blank rows."""
+    """The CSV's (clip_id, label) rows as Arrow, checked (columns, the reserved label, one
+    label per clip), and the lines of its blank rows."""
     try:
         columns = corpus.q.labels.csv_columns(path=str(csv_path))
     except MocapdbError as e:
@@ -110,6 +91,10 @@ def _read_csv(corpus: Corpus, csv_path: Path, clip_column: str, label_column: st
             f"{csv_path}: clip {clip!r} is labelled {UNKNOWN!r}, the decision predictions "
             "give a clip unlike every class: name that class otherwise"
         )
+    with corpus.staged(staged_labels=staged):
+        dup = corpus.q.labels.conflicting_labels()
+    if dup:
+        raise MocapdbError(f"{csv_path}: clip {dup[0]!r} has more than one label in the CSV")
     return staged, blank
 
 
