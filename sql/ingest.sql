@@ -14,17 +14,8 @@ INSERT INTO skeleton_bones BY NAME SELECT * FROM staged_bones;
 INSERT INTO skeleton_dofs BY NAME SELECT * FROM staged_dofs;
 
 -- name: replace_clips -> write
--- The staged clips replace any rows of the same clip_id, and everything derived from the
--- old file's frames (codes, strings, histograms, labels, neighbours); failures are forgotten.
-DELETE FROM frame_codes WHERE clip_id IN (SELECT clip_id FROM staged_clips);
-DELETE FROM motion_strings WHERE clip_id IN (SELECT clip_id FROM staged_clips);
-DELETE FROM pose_histograms WHERE clip_id IN (SELECT clip_id FROM staged_clips);
-DELETE FROM scores WHERE clip_id IN (SELECT clip_id FROM staged_clips);
-DELETE FROM predictions WHERE clip_id IN (SELECT clip_id FROM staged_clips);
-DELETE FROM clip_vectors WHERE clip_id IN (SELECT clip_id FROM staged_clips);
-DELETE FROM segments WHERE clip_id IN (SELECT clip_id FROM staged_clips);
-DELETE FROM neighbors WHERE clip_id IN (SELECT clip_id FROM staged_clips)
-    OR neighbor_id IN (SELECT clip_id FROM staged_clips);
+-- The staged clips replace any rows of the same clip_id (after remove.sql's drop_derived
+-- of them: everything computed from the old file's frames); failures are forgotten.
 DELETE FROM clips WHERE clip_id IN (SELECT clip_id FROM staged_clips);
 INSERT INTO clips BY NAME SELECT *, now()::TIMESTAMP AS ingested_at FROM staged_clips;
 DELETE FROM ingest_failures WHERE source_path IN (SELECT source_path FROM staged_clips);

@@ -1,4 +1,5 @@
-"""Commands over the corpus itself: ``ingest``, ``labels import``, ``query``, ``export``."""
+"""Commands over the corpus itself: ``ingest``, ``remove``, ``labels import``, ``query``,
+``export``."""
 
 from __future__ import annotations
 
@@ -24,6 +25,7 @@ from mocapdb.pipeline.executors import Executor
 from mocapdb.pipeline.export import FORMATS, export_clip
 from mocapdb.pipeline.ingest import ingest as run_ingest
 from mocapdb.pipeline.label_sets import import_labels
+from mocapdb.pipeline.remove import remove_clips
 
 
 def _checked(check, hint: str):
@@ -132,6 +134,39 @@ def ingest(paths, db_path, corpus, asf, fps, replace, verify, max_mb, max_frames
     click.echo(report.summary())
     if not report.ok:
         sys.exit(1)
+
+
+@main.command()
+@click.argument("clip_ids", nargs=-1)
+@db_option
+@click.option("--missing", is_flag=True, help="Also every clip whose source file is gone.")
+@click.option("--dry-run", is_flag=True, help="Say what would be removed; change nothing.")
+@library_errors
+def remove(clip_ids, db_path, missing, dry_run):
+    """Take clips out of the database, with their labels, codes, predictions and segments.
+
+    Ingest never drops a clip whose file has gone (an unmounted disk must not cost its
+    labels): it says which ones, and this removes them. One transaction: a clip goes whole
+    or stays whole. A clip whose file is still there comes back at the next ingest of its
+    folder.
+
+    \b
+    Example:
+        mocapdb remove --missing --dry-run --db mocap.duckdb
+        mocapdb remove 86_05 86_06 --db mocap.duckdb
+    """
+    if not clip_ids and not missing:
+        raise click.UsageError("name the clips to remove, or pass --missing")
+    with open_corpus(db_path, read_only=dry_run) as db:
+        report = remove_clips(db, clip_ids, missing=missing, dry_run=dry_run)
+    for clip_id in report.removed:
+        click.echo(f"{'would remove' if dry_run else 'removed'}: {clip_id}")
+    if report.file_present:
+        click.echo(
+            f"note: the file of {', '.join(report.file_present)} is still there: the next "
+            "ingest of its folder adds it back"
+        )
+    click.echo(report.summary())
 
 
 @main.group()

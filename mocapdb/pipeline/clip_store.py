@@ -254,6 +254,7 @@ def commit_batch(
         if skeletons:
             q.insert_skeletons()
         if clips:
+            corpus.q.remove.drop_derived.format(ids="staged_clips")()
             q.replace_clips()
         for clip_id in forget_labels:  # replaced by a file at another path (--replace)
             q.forget_labels(clip_id=clip_id)

@@ -40,6 +40,7 @@ from mocapdb.pipeline.ingest_tasks import (
     parse_file,
     sha256_of,
 )
+from mocapdb.pipeline.remove import gone_note
 
 __all__ = ["BATCH", "IngestReport", "fps_of_frame_time", "ingest", "sha256_of"]
 
@@ -144,6 +145,9 @@ def ingest(
         db.refresh_frames_view()
     if run.parsed_any:  # a task may have left a file (a clip refused after its write)
         sweep_orphans(db)
+    gone = gone_note(db, paths, report.ingested)
+    if gone:
+        report.notes.append(gone)
     return report
 
 

@@ -166,6 +166,8 @@ def _ingest(corpus: Corpus, sources, rep: JobReport, progress, verify=False, wor
     for path, line, message in r.failed:
         rep.say(f"failed: {path}{f':{line}' if line else ''}: {message}", progress)
     rep.say(f"ingest: {r.summary()}", progress)
+    for note in r.notes:  # an adopted ASF edit, clips whose files are gone
+        rep.say(f"note: {note}", progress)
 
 
 def _invalid_clips(corpus: Corpus, rep: JobReport, progress) -> set[str]:

@@ -1,0 +1,118 @@
+"""Taking clips out of a database: by id, or every clip whose source file is gone.
+
+An archive changes under a database: a bad take is deleted, a file is renamed (its stem is
+its clip id, so the renamed file comes in as a new clip beside the old one). Ingest never
+deletes a clip on its own, since a file missing for a while (an unmounted disk, a folder
+being copied) must not cost its labels and predictions. It says which clips' files are
+gone (:func:`gone_note`), and :func:`remove_clips` takes them out when the user says so.
+
+A removal is one transaction: the clip rows and every row derived from them
+(``remove.sql``) go together or not at all. The frames Parquet files are deleted after the
+commit; a process killed in between leaves files that no clip row points to, which the
+``frames`` view never shows and the next ingest sweeps (:func:`sweep_orphans`).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+
+import pyarrow as pa
+
+from mocapdb.corpus import Corpus
+from mocapdb.errors import MocapdbError
+from mocapdb.pipeline.clip_store import sweep_orphans
+
+__all__ = ["Removal", "gone_clips", "gone_note", "remove_clips"]
+
+# Clip ids a message names before it says "and N more".
+_NAMED = 5
+
+
+@dataclass
+class Removal:
+    """What :func:`remove_clips` did (or, with ``dry_run``, would do)."""
+
+    removed: list[str] = field(default_factory=list)
+    # Removed clips whose source file is still there: the next ingest of its folder (or
+    # `mocapdb run` over it) adds them back.
+    file_present: list[str] = field(default_factory=list)
+    dry_run: bool = False
+
+    def summary(self) -> str:
+        verb = "would remove" if self.dry_run else "removed"
+        return f"{verb} {len(self.removed)} clip{'' if len(self.removed) == 1 else 's'}"
+
+
+def gone_clips(corpus: Corpus, under=None) -> list[tuple[str, str, str]]:
+    """(clip_id, source_path, sha256) of the clips whose source file no longer exists, by
+    id; ``under`` (paths) keeps those whose file was at or below one of them."""
+    roots = None if under is None else [os.path.realpath(p) for p in under]
+    out = []
+    for clip_id, source, sha in corpus.q.remove.clip_sources():
+        if roots is not None and not any(_within(source, r) for r in roots):
+            continue
+        if not os.path.lexists(source):
+            out.append((clip_id, source, sha))
+    return out
+
+
+def gone_note(corpus: Corpus, under, new_clips=()) -> str | None:
+    """The line an ingest of ``under`` prints when stored clips' files there are gone
+    (None: none are); ``new_clips`` (ids ingested in that run) that hold the same bytes as a
+    gone clip are named as its rename."""
+    gone = gone_clips(corpus, under)
+    if not gone:
+        return None
+    renamed = {}
+    if new_clips:
+        by_sha = {sha: clip_id for clip_id, _, sha in gone}
+        for clip_id, sha in corpus.q.remove.clip_hashes(ids=list(new_clips)):
+            if sha in by_sha:
+                renamed[by_sha[sha]] = clip_id
+    ids = [clip_id for clip_id, _, _ in gone]
+    named = ", ".join(f"{c} (now {renamed[c]})" if c in renamed else c for c in ids[:_NAMED]) + (
+        f" and {len(ids) - _NAMED} more" if len(ids) > _NAMED else ""
+    )
+    return (
+        f"{len(ids)} stored clip{'' if len(ids) == 1 else 's'} whose file is gone: {named}; "
+        f"`mocapdb remove --missing` takes them out with their labels and predictions"
+    )
+
+
+def remove_clips(corpus: Corpus, clip_ids=(), *, missing: bool = False, dry_run: bool = False):
+    """Remove the clips ``clip_ids`` (and, with ``missing``, every clip whose source file is
+    gone) with every row derived from them, in one transaction, then their frames files.
+
+    Raises MocapdbError, before anything changes, if an id is not a stored clip.
+    """
+    ids = list(dict.fromkeys(str(c) for c in clip_ids))
+    sources = {clip_id: source for clip_id, source, _ in corpus.q.remove.clip_sources()}
+    unknown = [c for c in ids if c not in sources]
+    if unknown:
+        more = f" and {len(unknown) - _NAMED} more" if len(unknown) > _NAMED else ""
+        raise MocapdbError(
+            f"no clip {', '.join(map(repr, unknown[:_NAMED]))}{more} in the database "
+            f"(nothing was removed)"
+        )
+    if missing:
+        ids += [c for c, _, _ in gone_clips(corpus) if c not in set(ids)]
+    report = Removal(
+        removed=sorted(ids),
+        file_present=sorted(c for c in ids if os.path.lexists(sources[c])),
+        dry_run=dry_run,
+    )
+    if dry_run or not ids:
+        return report
+    staged = pa.table({"clip_id": pa.array(report.removed, pa.string())})
+    with corpus.staged(staged_removals=staged), corpus.transaction():
+        corpus.q.remove.drop_derived.format(ids="staged_removals")()
+        corpus.q.remove.remove_clips()
+    corpus.refresh_frames_view()
+    sweep_orphans(corpus)  # the removed clips' frames files, now pointed to by no row
+    return report
+
+
+def _within(path: str, root: str) -> bool:
+    # Stored source paths are resolved (ingest.scan), so the roots are resolved too.
+    return path == root or path.startswith(root.rstrip(os.sep) + os.sep)
