@@ -330,10 +330,7 @@ def plan(
             # (`mocapdb run` has no --asf) finds the file unchanged, or re-reads it so.
             subject, skeleton = before[0], Path(before[1])
         if skeleton is None:
-            tried = ", ".join(str(c) for c in candidates) or "no naming rule applies"
-            errors.append(
-                ParseError(f, None, f"no skeleton found (tried: {tried}); pass --asf FILE")
-            )
+            errors.append(ParseError(f, None, _no_skeleton(candidates)))
             continue
         seen[clip_id] = f
         rate = fps if fps is not None else rates.get(clip_id, DEFAULT_FPS)
@@ -351,6 +348,29 @@ def plan(
             )
         )
     return sources, errors
+
+
+def query_skeleton(amc: Path, asf=None, limits: ReadLimits = DEFAULT_LIMITS) -> Path:
+    """The skeleton of one AMC file read outside the corpus (``similar FILE.amc``), paired
+    as :func:`plan` pairs a file it ingests: by the naming rules, ``asf`` for a file they
+    pair with nothing, and an ``asf`` that is another skeleton than the rules' refused (a
+    query would otherwise be read with other bones than its clip would be ingested with).
+
+    Raises ParseError (the AMC's path) when no skeleton is found or ``asf`` conflicts."""
+    _, found, candidates = _find_skeleton(amc, clip_id_of(amc))
+    given = Path(asf).resolve() if asf is not None else None
+    if found is not None and given is not None:
+        conflict = _named_asf_conflict(given, found, limits)
+        if conflict is not None:
+            raise ParseError(amc, None, conflict)
+    if found is None and given is None:
+        raise ParseError(amc, None, _no_skeleton(candidates))
+    return found if found is not None else given
+
+
+def _no_skeleton(candidates: list[Path]) -> str:
+    tried = ", ".join(str(c) for c in candidates) or "no naming rule applies"
+    return f"no skeleton found (tried: {tried}); pass --asf FILE"
 
 
 def _named_asf_conflict(given: Path, found: Path, limits: ReadLimits) -> str | None:

@@ -1,16 +1,18 @@
 from __future__ import annotations
 
 import duckdb
+import numpy as np
 import pytest
 from click.testing import CliRunner
 from conftest import copy_db
+from factories import asf_text, write, write_clip
 
 import mocapdb
 from mocapdb.cli import main
 from mocapdb.errors import MocapdbError
 from mocapdb.pipeline.codebooks import FitParams, fit_codebooks
 from mocapdb.pipeline.encode import encode_clips
-from mocapdb.pipeline.search import refresh_neighbors, similar
+from mocapdb.pipeline.search import read_query_file, refresh_neighbors, similar
 
 LEVEL = 8
 
@@ -211,3 +213,21 @@ def _encoded_synthetic(tmp_path, src, codebook_id, depth, n_frames):
     fit_codebooks(con, codebook_id, FitParams(parts=("full",), depth=depth, n_iter=3))
     encode_clips(con, codebook_id, string_levels=[depth], histogram_levels=[1])
     return con
+
+
+def test_a_query_file_is_paired_with_its_skeleton_as_the_ingest_pairs_it(tmp_path):
+    # 07_01.amc sits beside asf/07.asf: the naming rules pair it, so --asf may only name
+    # the same skeleton (the ingest refuses another one; a query read with other bones
+    # would be compared as a motion its clip never is).
+    amc, _ = write_clip(tmp_path / "data", "07_01", n_frames=6, seed=1)
+    other = write(tmp_path / "other.asf", asf_text().replace("length 2.5", "length 9.5"))
+    same = write(tmp_path / "copy.asf", asf_text(comment="a copy").replace("\n", "\r\n"))
+    with pytest.raises(MocapdbError, match=r"07_01\.amc: --asf .*other\.asf is another skeleton"):
+        read_query_file(amc, other)
+    by_rule = read_query_file(amc)
+    np.testing.assert_array_equal(read_query_file(amc, same).values, by_rule.values)
+    # A file no rule pairs takes --asf, and without it says what it tried.
+    loose = write(tmp_path / "loose" / "take.amc", amc.read_text())
+    np.testing.assert_array_equal(read_query_file(loose, other).values, by_rule.values)
+    with pytest.raises(MocapdbError, match=r"take\.amc: no skeleton found .*pass --asf"):
+        read_query_file(loose)

@@ -16,6 +16,11 @@ from mocapdb.cli.app import (
 from mocapdb.pipeline.codebooks import MAX_DEPTH
 from mocapdb.pipeline.search import find_subclips, similar, similar_by_model
 
+ASF_HELP = (
+    "Skeleton of an AMC file query that the CMU/HDM05 naming rules pair with none (as for "
+    "ingest, another skeleton than the one they pair it with is refused)."
+)
+
 
 @main.command("similar")
 @click.argument("query")
@@ -24,7 +29,7 @@ from mocapdb.pipeline.search import find_subclips, similar, similar_by_model
 @click.option("--level", default=12, show_default=True, type=click.IntRange(1, MAX_DEPTH))
 @click.option("--codebook", "codebook_id", help="Codebook set (default: the newest with strings).")
 @click.option("--measure", type=click.Choice(["srp", "mlm"]), default="srp", show_default=True)
-@click.option("--asf", type=click.Path(dir_okay=False), help="Skeleton of an AMC file query.")
+@click.option("--asf", type=click.Path(dir_okay=False), help=ASF_HELP)
 @click.option(
     "--model",
     help="Rank by this (improved) model's histogram representation instead of strings.",
@@ -71,7 +76,7 @@ def similar_command(query, db_path, k, level, codebook_id, measure, asf, model, 
     help="Shortest match, in runs of codewords.",
 )
 @click.option("-k", "limit", default=20, show_default=True, type=click.IntRange(1))
-@click.option("--asf", type=click.Path(dir_okay=False), help="Skeleton of an AMC file query.")
+@click.option("--asf", type=click.Path(dir_okay=False), help=ASF_HELP)
 @json_option
 @library_errors
 def subclip_command(query, db_path, frames, level, codebook_id, min_length, limit, asf, as_json):

@@ -31,7 +31,7 @@ from mocapdb.errors import MocapdbError, ModelError
 from mocapdb.ingest.amc import read_amc
 from mocapdb.ingest.asf import read_asf
 from mocapdb.ingest.bvh import read_bvh
-from mocapdb.ingest.scan import clip_id_of, format_of, skeleton_candidates
+from mocapdb.ingest.scan import format_of, query_skeleton
 from mocapdb.kernels.features import Representation, SkeletonLayout, features
 from mocapdb.kernels.nearest import Lists, update_lists
 from mocapdb.kernels.similarity import similarity_many
@@ -60,17 +60,13 @@ class QueryFile(NamedTuple):
 
 
 def read_query_file(amc_path, asf_path=None) -> QueryFile:
-    """An AMC or BVH file outside the corpus (an AMC's skeleton found as the ingest finds
-    it, or ``asf_path``)."""
+    """An AMC or BVH file outside the corpus, an AMC's skeleton paired as the ingest pairs
+    it (:func:`mocapdb.ingest.scan.query_skeleton`: ``asf_path`` where the naming rules
+    find none)."""
     amc_path = Path(amc_path)
     if format_of(amc_path) == "bvh":
         return _read_bvh_query(amc_path)
-    if asf_path is None:
-        _, candidates = skeleton_candidates(amc_path, clip_id_of(amc_path))
-        asf_path = next((c for c in candidates if c.is_file()), None)
-        if asf_path is None:
-            raise MocapdbError(f"{amc_path}: no skeleton found; pass --asf")
-    skeleton = read_asf(asf_path)
+    skeleton = read_asf(query_skeleton(amc_path, asf_path))
     motion = read_amc(amc_path, skeleton)
     layout = SkeletonLayout.from_skeleton(skeleton, motion.bone_order)
     return QueryFile(
