@@ -386,9 +386,20 @@ def test_train_refuses_to_replace_a_users_codebook_named_like_its_trees(small_db
     message = (
         "Error: codebook 'x:pose0' exists and is a codebook of your own: training model 'x' "
         "would replace it (a model stores its trees as <model>:pose0, <model>:velocity0, ...); "
-        "pick another --model name"
+        "pick another --model name, or drop it: mocapdb codebook drop x:pose0"
     )
     _assert_refused(small_db, r, message, "x:pose0", before)
+    # The way out the message names: the set and what was encoded with it go, then x trains.
+    r = CliRunner().invoke(main, ["codebook", "drop", "x:pose0", "--db", small_db])
+    assert r.exit_code == 0 and r.output == "dropped codebook x:pose0\n", r.output
+    assert _codebook_state(small_db, "x:pose0") == (None, 0)
+    r = CliRunner().invoke(main, ["train", "--db", small_db, "--model", "x"])
+    assert r.exit_code == 0, r.output
+    # Now x's own: dropping it alone is refused, and a missing set is an error.
+    r = CliRunner().invoke(main, ["codebook", "drop", "x:pose0", "--db", small_db])
+    assert r.exit_code == 1 and "belongs to model 'x', which encodes with it" in r.stderr
+    r = CliRunner().invoke(main, ["codebook", "drop", "nope", "--db", small_db])
+    assert r.exit_code == 1 and "nope" in r.stderr, r.stderr
 
 
 def test_the_job_refuses_to_take_a_users_codebook_for_a_new_models_strings(small_db):
@@ -403,7 +414,7 @@ def test_the_job_refuses_to_take_a_users_codebook_for_a_new_models_strings(small
     message = (
         "Error: codebook 'z:strings' exists and is a codebook of your own: the job would take "
         "it for model 'z''s string codebook (it fits <model>:strings for a new model); pick "
-        "another --model name"
+        "another --model name, or drop it: mocapdb codebook drop z:strings"
     )
     _assert_refused(small_db, r, message, "z:strings", before)
 

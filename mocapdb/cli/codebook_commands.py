@@ -1,4 +1,4 @@
-"""Commands over TSVQ codebooks: ``codebook fit`` and ``encode``."""
+"""Commands over TSVQ codebooks: ``codebook fit``, ``codebook drop`` and ``encode``."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from mocapdb.cli.app import (
     parse_levels,
     progress_bar,
 )
-from mocapdb.pipeline.codebooks import MAX_DEPTH, FitParams, fit_codebooks
+from mocapdb.pipeline.codebooks import MAX_DEPTH, FitParams, drop_codebook, fit_codebooks
 from mocapdb.pipeline.encode import encode_clips
 from mocapdb.pipeline.executors import Executor
 from mocapdb.pipeline.frames import select_clips
@@ -117,6 +117,23 @@ def codebook_fit(
         f"{row['n_frames']:,} frames of {len(row['clips'])} clips "
         f"({row['representation']}) in {row['fit_seconds']:.1f} s"
     )
+
+
+@codebook.command("drop")
+@click.argument("codebook_id")
+@db_option
+@library_errors
+def codebook_drop(codebook_id, db_path):
+    """Drop a codebook set of your own and what was encoded with it (codes, strings,
+    histograms, neighbours, sub-clip index). A model's sets are refused.
+
+    \b
+    Example:
+        mocapdb codebook drop hdm05-raw --db mocap.duckdb
+    """
+    with open_corpus(db_path) as db:
+        drop_codebook(db, codebook_id)
+    click.echo(f"dropped codebook {codebook_id}")
 
 
 @main.command()

@@ -225,6 +225,23 @@ def write_codebooks(corpus: Corpus, row: dict, trees: dict[str, TSVQTree]) -> No
         corpus.q.codebooks.insert_set()
 
 
+def drop_codebook(corpus: Corpus, codebook_id: str) -> None:
+    """Drop a codebook set of the user's own, with what was encoded with it (codes,
+    strings, histograms, neighbours, sub-clip index), in one transaction. A model's sets
+    are refused: the model encodes with them (they go when it is re-trained without them).
+    Also the way out for a set that blocks a model name (``train`` refuses to replace a set
+    it did not make)."""
+    owner = codebook_owner(corpus, codebook_id)
+    if owner is not None:
+        raise CodebookError(
+            f"codebook {codebook_id!r} belongs to model {owner!r}, which encodes with it: "
+            "it is not dropped on its own"
+        )
+    codebook_set(corpus, codebook_id)  # a missing set: the error names the stored ones
+    with corpus.transaction():
+        corpus.q.codebooks.drop_set(codebook_id=codebook_id)
+
+
 def codebook_set(corpus: Corpus, codebook_id: str) -> dict:
     """A codebook set's row; a missing one as a CodebookError naming the known ones."""
     row = corpus.q.codebooks.codebook_set(codebook_id=codebook_id)

@@ -232,9 +232,10 @@ def check_codebooks_free(corpus: Corpus, model: str, codebook_ids, consequence=N
         if owner == model:
             continue
         whose = "a codebook of your own" if owner is None else f"model {owner!r}'s"
+        way_out = "" if owner is not None else f", or drop it: mocapdb codebook drop {codebook_id}"
         raise ModelError(
             f"codebook {codebook_id!r} exists and is {whose}: {consequence}; pick another "
-            "--model name"
+            f"--model name{way_out}"
         )
 
 
