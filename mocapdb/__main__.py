@@ -1,3 +1,3 @@
-from mocapdb.cli import main
+from mocapdb.launch import main
 
 main()

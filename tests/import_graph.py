@@ -14,7 +14,7 @@ Layers, bottom up (a module may import a lower layer, or its own group):
     4  mocapdb.pipeline
     5  mocapdb.viewer
     6  mocapdb.cli
-    7  mocapdb (the package's __init__), mocapdb.__main__
+    7  mocapdb (the package's __init__), mocapdb.__main__, mocapdb.launch
 """
 
 from __future__ import annotations
@@ -53,7 +53,7 @@ LAYERS = [
     (4, "pipeline", ("mocapdb.pipeline",)),
     (5, "viewer", ("mocapdb.viewer",)),
     (6, "cli", ("mocapdb.cli",)),
-    (7, "top", ("mocapdb.__main__", "mocapdb")),
+    (7, "top", ("mocapdb.__main__", "mocapdb.launch", "mocapdb")),
 ]
 # A statement in a product string: a keyword that starts one and a keyword that must follow.
 SQL_TEXT = re.compile(

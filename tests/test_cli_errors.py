@@ -315,6 +315,54 @@ def test_ctrl_c_while_duckdb_runs_a_statement_is_aborted_not_a_traceback(tmp_pat
     assert (done.returncode, done.stderr.split()) == (1, ["Aborted!"]), done.stderr
 
 
+# The installed `mocapdb` command, started as its console script starts it, sending itself
+# SIGINT while its commands load (a frame of mocapdb/cli/ on the main thread's stack).
+INTERRUPTED_WHILE_LOADING = """
+import os, signal, sys, threading, time
+from importlib.metadata import entry_points
+
+(command,) = entry_points(group="console_scripts", name="mocapdb")
+
+def interrupt_while_the_commands_load():
+    main_thread = threading.main_thread().ident
+    while True:
+        frame = sys._current_frames().get(main_thread)
+        while frame is not None:
+            if os.sep + os.path.join("mocapdb", "cli", "") in frame.f_code.co_filename:
+                os.kill(os.getpid(), signal.SIGINT)
+                return
+            frame = frame.f_back
+        time.sleep(0.001)
+
+threading.Thread(target=interrupt_while_the_commands_load, daemon=True).start()
+sys.argv[0] = "mocapdb"
+sys.exit(command.load()())
+"""
+
+
+def test_ctrl_c_while_the_commands_load_is_aborted_not_a_traceback(tmp_path):
+    """Loading the commands takes ~0.3 s: a Ctrl-C then printed a KeyboardInterrupt
+    traceback (7 of 15 runs interrupted at 0.02-0.58 s), since click handles it only once
+    they are loaded."""
+    db = tmp_path / "m.duckdb"
+    mocapdb.connect(db).close()
+    done = subprocess.run(
+        [sys.executable, "-c", INTERRUPTED_WHILE_LOADING, "query", "--db", str(db), "SELECT 1"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert (done.returncode, done.stderr.split()) == (1, ["Aborted!"]), done.stderr
+
+
+def test_import_mocapdb_loads_no_database_code():
+    # What the console command imports before its guard: mocapdb's __init__ must stay light.
+    code = "import sys, mocapdb; print(sorted(m for m in sys.modules if m in ('duckdb', 'pyarrow', 'numpy', 'mocapdb.corpus')))"
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.stdout.strip() == "[]", done.stdout + done.stderr
+    assert mocapdb.connect.__module__ == "mocapdb.corpus" and "connect" in dir(mocapdb)
+
+
 def wrapped(error: Exception) -> Exception:
     """``error`` as a named statement raises it (sql/: a MocapdbError from DuckDB's)."""
     outer = MocapdbError(f"{error} (at sql/ingest.sql:16, statement 'replace_clips')")

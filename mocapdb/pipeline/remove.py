@@ -70,13 +70,11 @@ def gone_note(corpus: Corpus, under, new_clips=()) -> str | None:
         for clip_id, sha in corpus.q.remove.clip_hashes(ids=list(new_clips)):
             if sha in by_sha:
                 renamed[by_sha[sha]] = clip_id
-    ids = [clip_id for clip_id, _, _ in gone]
-    named = ", ".join(f"{c} (now {renamed[c]})" if c in renamed else c for c in ids[:_NAMED]) + (
-        f" and {len(ids) - _NAMED} more" if len(ids) > _NAMED else ""
-    )
+    named = [f"{c} (now {renamed[c]})" if c in renamed else c for c, _, _ in gone]
     return (
-        f"{len(ids)} stored clip{'' if len(ids) == 1 else 's'} whose file is gone: {named}; "
-        f"`mocapdb remove --missing` takes them out with their labels and predictions"
+        f"{len(gone)} stored clip{'' if len(gone) == 1 else 's'} whose file is gone: "
+        f"{_some(named)}; `mocapdb remove --missing` takes them out with their labels and "
+        "predictions"
     )
 
 
@@ -90,13 +88,10 @@ def remove_clips(corpus: Corpus, clip_ids=(), *, missing: bool = False, dry_run:
     sources = {clip_id: source for clip_id, source, _ in corpus.q.remove.clip_sources()}
     unknown = [c for c in ids if c not in sources]
     if unknown:
-        more = f" and {len(unknown) - _NAMED} more" if len(unknown) > _NAMED else ""
-        raise MocapdbError(
-            f"no clip {', '.join(map(repr, unknown[:_NAMED]))}{more} in the database "
-            f"(nothing was removed)"
-        )
+        named = _some([repr(c) for c in unknown])
+        raise MocapdbError(f"no clip {named} in the database (nothing was removed)")
     if missing:
-        ids += [c for c, _, _ in gone_clips(corpus) if c not in set(ids)]
+        ids = list(dict.fromkeys([*ids, *(c for c, _, _ in gone_clips(corpus))]))
     report = Removal(
         removed=sorted(ids),
         file_present=sorted(c for c in ids if os.path.lexists(sources[c])),
@@ -111,6 +106,12 @@ def remove_clips(corpus: Corpus, clip_ids=(), *, missing: bool = False, dry_run:
     corpus.refresh_frames_view()
     sweep_orphans(corpus)  # the removed clips' frames files, now pointed to by no row
     return report
+
+
+def _some(names: list[str]) -> str:
+    """The first few names, and how many more."""
+    more = f" and {len(names) - _NAMED} more" if len(names) > _NAMED else ""
+    return ", ".join(names[:_NAMED]) + more
 
 
 def _within(path: str, root: str) -> bool:
