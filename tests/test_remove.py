@@ -123,6 +123,10 @@ def test_a_deleted_and_a_renamed_file_are_named_then_removed_whole(job):
     assert r.output.splitlines() == [
         "would remove: 01_03",
         "would remove: 03_05",
+        "note: model 'm' was trained on 2 of them: it keeps what it learnt (train it again "
+        "to forget them)",
+        "note: model 'm:ranges' was trained on 2 of them: it keeps what it learnt (train it "
+        "again to forget them)",
         "would remove 2 clips",
     ]
     assert all_rows(db) == before

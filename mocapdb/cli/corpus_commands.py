@@ -166,6 +166,11 @@ def remove(clip_ids, db_path, missing, dry_run):
             f"note: the file of {', '.join(report.file_present)} is still there: the next "
             "ingest of its folder adds it back"
         )
+    for model, n in report.trained_on.items():
+        click.echo(
+            f"note: model {model!r} was trained on {n} of them: it keeps what it learnt "
+            "(train it again to forget them)"
+        )
     click.echo(report.summary())
 
 

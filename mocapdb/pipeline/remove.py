@@ -37,6 +37,8 @@ class Removal:
     # Removed clips whose source file is still there: the next ingest of its folder (or
     # `mocapdb run` over it) adds them back.
     file_present: list[str] = field(default_factory=list)
+    # Models trained on some of them -> how many: a model keeps what it learnt from them.
+    trained_on: dict[str, int] = field(default_factory=dict)
     dry_run: bool = False
 
     def summary(self) -> str:
@@ -95,6 +97,7 @@ def remove_clips(corpus: Corpus, clip_ids=(), *, missing: bool = False, dry_run:
     report = Removal(
         removed=sorted(ids),
         file_present=sorted(c for c in ids if os.path.lexists(sources[c])),
+        trained_on=dict(corpus.q.remove.models_trained_on(ids=ids)) if ids else {},
         dry_run=dry_run,
     )
     if dry_run or not ids:
