@@ -171,12 +171,18 @@ def test_a_clip_removed_by_id_whose_file_is_there_comes_back_at_the_next_ingest(
     )
     assert rows_of(db, ["02_01"]) == dict.fromkeys(CLIP_TABLES, 0)
     assert all_rows(db)["clips"] == len(CLIPS) - 1
+    r = cli("remove", *CLIPS[1:8], "--db", db)
+    assert r.exit_code == 0, r.output
+    assert (
+        "note: the files of 7 of them are still there (01_03, 01_06, 02_04, 02_07, 03_02 and "
+        "2 more): the next ingest of their folders adds them back"
+    ) in r.output.splitlines(), r.output
     con = mocapdb.connect(db)
     try:
         report = ingest(con, [root / "data"])
     finally:
         con.close()
-    assert report.ingested == ["02_01"] and not report.notes
+    assert sorted(report.ingested) == sorted(CLIPS[:8]) and not report.notes
 
 
 def test_an_unknown_clip_id_removes_nothing(job):

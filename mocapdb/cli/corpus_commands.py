@@ -161,11 +161,8 @@ def remove(clip_ids, db_path, missing, dry_run):
         report = remove_clips(db, clip_ids, missing=missing, dry_run=dry_run)
     for clip_id in report.removed:
         click.echo(f"{'would remove' if dry_run else 'removed'}: {clip_id}")
-    if report.file_present:
-        click.echo(
-            f"note: the file of {', '.join(report.file_present)} is still there: the next "
-            "ingest of its folder adds it back"
-        )
+    if report.present_note():
+        click.echo(f"note: {report.present_note()}")
     for model, n in report.trained_on.items():
         click.echo(
             f"note: model {model!r} was trained on {n} of them: it keeps what it learnt "

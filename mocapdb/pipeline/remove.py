@@ -41,6 +41,21 @@ class Removal:
     trained_on: dict[str, int] = field(default_factory=dict)
     dry_run: bool = False
 
+    def present_note(self) -> str | None:
+        """The line saying which removed clips' files are still there (None: none)."""
+        n = len(self.file_present)
+        if not n:
+            return None
+        if n == 1:
+            return (
+                f"the file of {self.file_present[0]} is still there: the next ingest of its "
+                "folder adds it back"
+            )
+        return (
+            f"the files of {n} of them are still there ({_some(self.file_present)}): the next "
+            "ingest of their folders adds them back"
+        )
+
     def summary(self) -> str:
         verb = "would remove" if self.dry_run else "removed"
         return f"{verb} {len(self.removed)} clip{'' if len(self.removed) == 1 else 's'}"
