@@ -220,6 +220,28 @@ def test_a_writing_command_on_a_missing_database_creates_nothing(tmp_path, args)
     assert list(tmp_path.iterdir()) == [csv]
 
 
+def test_run_without_labels_and_without_the_model_fails_before_any_work(tmp_path):
+    # It ingested every file (a 432-clip corpus: ~10 s) and only then said there was no
+    # model to label them with; on a new --db it also left that database behind.
+    write_clip(tmp_path / "data", "05_01", n_frames=4, seed=1)
+    db = tmp_path / "db" / "m.duckdb"
+    run = ["run", str(tmp_path / "data"), "--db", str(db), "--model", "m", "-q"]
+    r = CliRunner().invoke(main, run)
+    no_model = "Error: no model 'm' in the database: pass --labels FILE.csv to train it"
+    assert (r.exit_code, r.stderr.strip()) == (1, no_model), r.output
+    assert not (tmp_path / "db").exists()
+    # An existing database without that model: refused before the new file is read.
+    db.parent.mkdir()
+    mocapdb.connect(db).close()
+    r = CliRunner().invoke(main, run)
+    assert (r.exit_code, r.stderr.strip()) == (1, no_model), r.output
+    con = duckdb.connect(str(db), read_only=True)
+    try:
+        assert con.execute("SELECT count(*) FROM clips").fetchone() == (0,)
+    finally:
+        con.close()
+
+
 def test_a_read_only_command_on_a_missing_database(tmp_path):
     r = CliRunner().invoke(main, ["query", "--db", str(tmp_path / "none.duckdb"), "SELECT 1"])
     assert r.exit_code == 1 and "no database at" in r.stderr

@@ -4,6 +4,7 @@ result (``sql/examples.sql``)."""
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 import click
 
@@ -18,7 +19,7 @@ from mocapdb.cli.app import (
 )
 from mocapdb.models.registry import DEFAULT_METHOD, user_methods
 from mocapdb.pipeline.dask_client import check_reachable
-from mocapdb.pipeline.job import run_job
+from mocapdb.pipeline.job import raise_no_model, run_job
 
 
 @main.command("run")
@@ -71,6 +72,8 @@ def run_command(
             --labels ../shared/data/hdm05/labels.csv --labels-source hdm05
     """
     check_reachable(executor)  # before the database is made, not after
+    if labels_csv is None and not Path(db_path).exists():
+        raise_no_model(model)  # a new database has no model: nothing to make it for
     with open_corpus(db_path, create=True) as db:
         report = run_job(
             db,

@@ -127,6 +127,8 @@ def run_job(
         random_state,
         representation,
     )
+    if spec.labels_csv is None and not corpus.q.job.model_exists(model=spec.model):
+        raise_no_model(spec.model)  # before the ingest: it failed only after reading them all
     rep = JobReport()
     # Each step closes the connection before its long computations and after each batch it
     # commits (Corpus.release), so readers in other processes get in; a step with nothing
