@@ -242,6 +242,39 @@ def test_run_without_labels_and_without_the_model_fails_before_any_work(tmp_path
         con.close()
 
 
+@pytest.mark.parametrize(
+    ("csv_text", "extra", "error"),
+    [
+        (
+            "clip_id,class\n05_01,walk\n",
+            ["--label-column", "nope"],
+            "--label-column 'nope' is not a column",
+        ),
+        ("clip_id,class\n05_01,unknown\n", [], "clip '05_01' is labelled 'unknown'"),
+        ("clip_id,class\n05_01,walk\n05_01,run\n", [], "clip '05_01' has more than one label"),
+    ],
+)
+def test_run_with_labels_it_cannot_train_on_fails_before_any_work(tmp_path, csv_text, extra, error):
+    # A wrong --label-column was found after the whole ingest; on a new --db it also left
+    # that database behind.
+    write_clip(tmp_path / "data", "05_01", n_frames=4, seed=1)
+    csv = write(tmp_path / "l.csv", csv_text)
+    db = tmp_path / "db" / "m.duckdb"
+    run = ["run", str(tmp_path / "data"), "--db", str(db), "--model", "m", "--labels", str(csv)]
+    r = CliRunner().invoke(main, [*run, *extra, "-q"])
+    assert r.exit_code == 1 and error in r.stderr, r.output
+    assert not (tmp_path / "db").exists()
+    db.parent.mkdir()
+    mocapdb.connect(db).close()
+    r = CliRunner().invoke(main, [*run, *extra, "-q"])
+    assert r.exit_code == 1 and error in r.stderr, r.output
+    con = duckdb.connect(str(db), read_only=True)
+    try:
+        assert con.execute("SELECT count(*) FROM clips").fetchone() == (0,)
+    finally:
+        con.close()
+
+
 def test_a_read_only_command_on_a_missing_database(tmp_path):
     r = CliRunner().invoke(main, ["query", "--db", str(tmp_path / "none.duckdb"), "SELECT 1"])
     assert r.exit_code == 1 and "no database at" in r.stderr

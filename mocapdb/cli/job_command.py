@@ -19,7 +19,8 @@ from mocapdb.cli.app import (
 )
 from mocapdb.models.registry import DEFAULT_METHOD, user_methods
 from mocapdb.pipeline.dask_client import check_reachable
-from mocapdb.pipeline.job import raise_no_model, run_job
+from mocapdb.pipeline.job import JobSpec, check_training_labels, run_job
+from mocapdb.pipeline.train import check_model_name
 
 
 @main.command("run")
@@ -72,8 +73,8 @@ def run_command(
             --labels ../shared/data/hdm05/labels.csv --labels-source hdm05
     """
     check_reachable(executor)  # before the database is made, not after
-    if labels_csv is None and not Path(db_path).exists():
-        raise_no_model(model)  # a new database has no model: nothing to make it for
+    if not Path(db_path).exists():  # a new database has no model: checked before it is made
+        check_training_labels(JobSpec(check_model_name(model), labels_csv, label_column))
     with open_corpus(db_path, create=True) as db:
         report = run_job(
             db,

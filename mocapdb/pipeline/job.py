@@ -38,7 +38,7 @@ from mocapdb.pipeline.executors import SERIAL, Executor, ExecutorSpec
 from mocapdb.pipeline.frames import all_clips
 from mocapdb.pipeline.ingest import ingest
 from mocapdb.pipeline.label import label_clips
-from mocapdb.pipeline.label_sets import import_labels, label_changes
+from mocapdb.pipeline.label_sets import check_labels_csv, import_labels, label_changes
 from mocapdb.pipeline.search import DEFAULT_LEVEL, build_index, refresh_neighbors
 from mocapdb.pipeline.segment import plan_ranges, ranges_model, segment_clips, train_ranges
 from mocapdb.pipeline.train import (
@@ -127,8 +127,10 @@ def run_job(
         random_state,
         representation,
     )
-    if spec.labels_csv is None and not corpus.q.job.model_exists(model=spec.model):
-        raise_no_model(spec.model)  # before the ingest: it failed only after reading them all
+    if not corpus.q.job.model_exists(model=spec.model):
+        # Before the ingest (these failed only after every file was read): the labels that
+        # will train the model must be there and readable.
+        check_training_labels(spec, corpus)
     rep = JobReport()
     # Each step closes the connection before its long computations and after each batch it
     # commits (Corpus.release), so readers in other processes get in; a step with nothing
@@ -352,6 +354,14 @@ def _refresh_retrieval(corpus: Corpus, model: str, encoded: bool, rep: JobReport
         rep.say(f"sub-clip index: rebuilt over {strings} clips", progress)
     else:
         rep.say("sub-clip index: up to date", progress)
+
+
+def check_training_labels(spec: JobSpec, corpus: Corpus | None = None) -> None:
+    """Refuse, before any work, a job that must train its model without labels, or with a
+    CSV that ``import_labels`` would refuse (``corpus`` reads it; None: an in-memory one)."""
+    if spec.labels_csv is None:
+        raise_no_model(spec.model)
+    check_labels_csv(spec.labels_csv, label_column=spec.label_column, corpus=corpus)
 
 
 def raise_no_model(model):

@@ -67,6 +67,24 @@ def label_changes(
         return corpus.q.labels.label_changes(source=source)
 
 
+def check_labels_csv(
+    csv_path, *, clip_column: str = "clip_id", label_column: str = "class", corpus=None
+) -> None:
+    """Raise as :func:`import_labels` would on this CSV (unreadable, a missing column, the
+    reserved label, a clip with two labels), before a job reads any motion file: these
+    failed only after the whole ingest. ``corpus`` reads it (default: an in-memory one, so
+    that a command can check before it makes its database)."""
+    from mocapdb.corpus import connect  # the in-memory corpus of a check before any database
+
+    own = corpus is None
+    corpus = connect() if own else corpus
+    try:
+        _read_csv(corpus, Path(csv_path), clip_column, label_column)
+    finally:
+        if own:
+            corpus.close()
+
+
 def _read_csv(corpus: Corpus, csv_path: Path, clip_column: str, label_column: str):
     """The CSV's (clip_id, label) rows as Arrow, checked (columns, the reserved label, one
     label per clip), and the lines of its blank rows."""
