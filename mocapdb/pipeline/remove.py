@@ -97,7 +97,9 @@ def gone_note(corpus: Corpus, under, new_clips=()) -> str | None:
 
 def remove_clips(corpus: Corpus, clip_ids=(), *, missing: bool = False, dry_run: bool = False):
     """Remove the clips ``clip_ids`` (and, with ``missing``, every clip whose source file is
-    gone) with every row derived from them, in one transaction, then their frames files.
+    gone) with every row derived from them, in one transaction, then their frames files;
+    the :class:`Removal` also says whose files are still there and which models were
+    trained on them. ``dry_run``: the same report, nothing changed.
 
     Raises MocapdbError, before anything changes, if an id is not a stored clip.
     """
