@@ -142,3 +142,18 @@ def write_clip(
     frames = random_frames(spec, n_frames, seed)
     amc = write(folder / "amc" / f"{clip_id}.amc", amc_text(spec, frames, **amc_kwargs))
     return amc, frames
+
+
+def ingested_clips(folder: Path, n_frames: int, clip_ids=("05_01", "05_02", "05_03")) -> str:
+    """Synthetic clips under ``folder/data`` (seeds 1, 2, ...), ingested by the CLI into
+    ``folder/m.duckdb``; the database's path."""
+    from click.testing import CliRunner
+
+    from mocapdb.cli import main
+
+    for seed, clip_id in enumerate(clip_ids, start=1):
+        write_clip(folder / "data", clip_id, n_frames=n_frames, seed=seed)
+    db = str(folder / "m.duckdb")
+    r = CliRunner().invoke(main, ["ingest", str(folder / "data"), "--db", db])
+    assert r.exit_code == 0, r.output
+    return db

@@ -6,7 +6,7 @@ import click
 import duckdb
 import pytest
 from click.testing import CliRunner
-from factories import write, write_clip
+from factories import ingested_clips, write, write_clip
 
 import mocapdb
 from mocapdb.cli import main
@@ -57,12 +57,8 @@ def test_ingest_query_and_labels(tmp_path):
 
 
 def test_label_rows_without_a_clip_or_label_are_counted_not_dropped_silently(tmp_path):
-    data = tmp_path / "data"
-    for i in (1, 2, 3):
-        write_clip(data, f"05_0{i}", n_frames=4, seed=i)
-    db = str(tmp_path / "m.duckdb")
+    db = ingested_clips(tmp_path, n_frames=4)
     runner = CliRunner()
-    assert runner.invoke(main, ["ingest", str(data), "--db", db]).exit_code == 0
     csv = write(
         tmp_path / "moves.csv",
         "clip_id,class\n05_01,walk\n,run\n05_02,\n05_03,  \n",  # lines 3, 4 and 5 blank

@@ -10,7 +10,15 @@ from pathlib import Path
 import duckdb
 import pytest
 from click.testing import CliRunner
-from factories import SkeletonSpec, amc_text, asf_text, random_frames, write, write_clip
+from factories import (
+    SkeletonSpec,
+    amc_text,
+    asf_text,
+    ingested_clips,
+    random_frames,
+    write,
+    write_clip,
+)
 
 import mocapdb
 from mocapdb.cli import main
@@ -306,12 +314,8 @@ def test_a_clips_query_cannot_write_or_read_outside(tmp_path, case):
 
 
 def test_structured_clip_options_select_without_sql(tmp_path):
-    data = tmp_path / "data"
-    for i in (1, 2, 3):
-        write_clip(data, f"05_0{i}", n_frames=30, seed=i)
-    db = str(tmp_path / "m.duckdb")
+    db = ingested_clips(tmp_path, n_frames=30)
     runner = CliRunner()
-    runner.invoke(main, ["ingest", str(data), "--db", db])
     r = runner.invoke(
         main,
         [
