@@ -129,8 +129,10 @@ def run_job(
     )
     if not corpus.q.job.model_exists(model=spec.model):
         # Before the ingest (these failed only after every file was read): the labels that
-        # will train the model must be there and readable.
+        # will train the model must be there and readable, and its string codebook's name
+        # free.
         check_training_labels(spec, corpus)
+        _refuse_a_users_string_codebook(corpus, spec.model)
     rep = JobReport()
     # Each step closes the connection before its long computations and after each batch it
     # commits (Corpus.release), so readers in other processes get in; a step with nothing
@@ -220,9 +222,7 @@ def _train_if_missing(corpus: Corpus, spec: JobSpec, rep: JobReport, progress, w
         elif spec.labels_csv is not None:
             _say_if_labels_changed(corpus, spec, trained_on, rep, progress)
         return None
-    if spec.labels_csv is None:
-        raise_no_model(spec.model)
-    _refuse_a_users_string_codebook(corpus, spec.model)
+    # A missing model: run_job checked its labels and its string codebook's name.
     li = import_labels(
         corpus, spec.labels_csv, label_column=spec.label_column, source=spec.labels_source
     )
