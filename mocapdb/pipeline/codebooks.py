@@ -240,6 +240,7 @@ def drop_codebook(corpus: Corpus, codebook_id: str) -> None:
     codebook_set(corpus, codebook_id)  # a missing set: the error names the stored ones
     with corpus.transaction():
         corpus.q.codebooks.drop_set(codebook_id=codebook_id)
+    invalidate(codebook_id)  # as store_codebooks and a re-trained model's dropped sets do
 
 
 def codebook_set(corpus: Corpus, codebook_id: str) -> dict:
