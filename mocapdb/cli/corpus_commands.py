@@ -160,9 +160,9 @@ def remove(clip_ids, db_path, missing, dry_run):
     with open_corpus(db_path, read_only=dry_run) as db:
         report = remove_clips(db, clip_ids, missing=missing, dry_run=dry_run)
     for clip_id in report.removed:
-        click.echo(f"{'would remove' if dry_run else 'removed'}: {clip_id}")
-    if report.present_note():
-        click.echo(f"note: {report.present_note()}")
+        click.echo(f"{report.verb}: {clip_id}")
+    if present := report.present_note():
+        click.echo(f"note: {present}")
     for model, n in report.trained_on.items():
         click.echo(
             f"note: model {model!r} was trained on {n} of them: it keeps what it learnt "

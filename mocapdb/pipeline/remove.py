@@ -56,9 +56,12 @@ class Removal:
             "ingest of their folders adds them back"
         )
 
+    @property
+    def verb(self) -> str:
+        return "would remove" if self.dry_run else "removed"
+
     def summary(self) -> str:
-        verb = "would remove" if self.dry_run else "removed"
-        return f"{verb} {len(self.removed)} clip{'' if len(self.removed) == 1 else 's'}"
+        return f"{self.verb} {len(self.removed)} clip{'' if len(self.removed) == 1 else 's'}"
 
 
 def gone_clips(corpus: Corpus, under=None) -> list[tuple[str, str, str]]:
