@@ -26,10 +26,6 @@ DELETE FROM segments WHERE clip_id IN (SELECT clip_id FROM {ids});
 DELETE FROM labels WHERE clip_id IN (SELECT clip_id FROM staged_removals);
 DELETE FROM clips WHERE clip_id IN (SELECT clip_id FROM staged_removals);
 
--- name: clip_hashes -> rows
--- (clip_id, sha256) of the clips named in $ids.
-SELECT clip_id, sha256 FROM clips WHERE list_contains($ids, clip_id);
-
 -- name: models_trained_on -> rows
 -- (model, how many of the clips $ids it was trained on), for the models trained on any.
 SELECT model, len(list_intersect(training_clips, $ids)) AS n FROM models

@@ -145,7 +145,8 @@ def ingest(
         db.refresh_frames_view()
     if run.parsed_any:  # a task may have left a file (a clip refused after its write)
         sweep_orphans(db)
-    gone = gone_note(db, paths, report.ingested)
+    stored = ((c, k.source_path, k.sha256) for c, k in run.known.items())  # as of now
+    gone = gone_note(stored, paths, report.ingested)
     if gone:
         report.notes.append(gone)
     return report

@@ -64,32 +64,30 @@ class Removal:
         return f"{self.verb} {len(self.removed)} clip{'' if len(self.removed) == 1 else 's'}"
 
 
-def gone_clips(corpus: Corpus, under=None) -> list[tuple[str, str, str]]:
-    """(clip_id, source_path, sha256) of the clips whose source file no longer exists, by
-    id; ``under`` (paths) keeps those whose file was at or below one of them."""
+def gone_clips(stored, under=None) -> list[tuple[str, str, str]]:
+    """The (clip_id, source_path, sha256) rows of ``stored`` whose source file no longer
+    exists, in their order; ``under`` (paths) keeps those whose file was at or below one of
+    them."""
     roots = None if under is None else [os.path.realpath(p) for p in under]
-    out = []
-    for clip_id, source, sha in corpus.q.remove.clip_sources():
-        if roots is not None and not any(_within(source, r) for r in roots):
-            continue
-        if not os.path.lexists(source):
-            out.append((clip_id, source, sha))
-    return out
+    return [
+        (clip_id, source, sha)
+        for clip_id, source, sha in stored
+        if (roots is None or any(_within(source, r) for r in roots)) and not os.path.lexists(source)
+    ]
 
 
-def gone_note(corpus: Corpus, under, new_clips=()) -> str | None:
-    """The line an ingest of ``under`` prints when stored clips' files there are gone
+def gone_note(stored, under, new_clips=()) -> str | None:
+    """The line an ingest of ``under`` prints when files of ``stored`` clips ((clip_id,
+    source_path, sha256) rows, as the ingest knows them after its run) are gone there
     (None: none are); ``new_clips`` (ids ingested in that run) that hold the same bytes as a
     gone clip are named as its rename."""
-    gone = gone_clips(corpus, under)
+    stored = list(stored)
+    gone = sorted(gone_clips(stored, under))  # by id
     if not gone:
         return None
-    renamed = {}
-    if new_clips:
-        by_sha = {sha: clip_id for clip_id, _, sha in gone}
-        for clip_id, sha in corpus.q.remove.clip_hashes(ids=list(new_clips)):
-            if sha in by_sha:
-                renamed[by_sha[sha]] = clip_id
+    new = set(new_clips)
+    by_sha = {sha: clip_id for clip_id, _, sha in gone}
+    renamed = {by_sha[sha]: c for c, _, sha in stored if c in new and sha in by_sha}
     named = [f"{c} (now {renamed[c]})" if c in renamed else c for c, _, _ in gone]
     return (
         f"{len(gone)} stored clip{'' if len(gone) == 1 else 's'} whose file is gone: "
@@ -107,13 +105,14 @@ def remove_clips(corpus: Corpus, clip_ids=(), *, missing: bool = False, dry_run:
     Raises MocapdbError, before anything changes, if an id is not a stored clip.
     """
     ids = list(dict.fromkeys(str(c) for c in clip_ids))
-    sources = {clip_id: source for clip_id, source, _ in corpus.q.remove.clip_sources()}
+    stored = corpus.q.remove.clip_sources()
+    sources = {clip_id: source for clip_id, source, _ in stored}
     unknown = [c for c in ids if c not in sources]
     if unknown:
         named = _some([repr(c) for c in unknown])
         raise MocapdbError(f"no clip {named} in the database (nothing was removed)")
     if missing:
-        ids = list(dict.fromkeys([*ids, *(c for c, _, _ in gone_clips(corpus))]))
+        ids = list(dict.fromkeys([*ids, *(c for c, _, _ in gone_clips(stored))]))
     report = Removal(
         removed=sorted(ids),
         file_present=sorted(c for c in ids if os.path.lexists(sources[c])),
