@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pyarrow.compute as pc
 
-from mocapdb.corpus import Corpus
+from mocapdb.corpus import Corpus, connect
 from mocapdb.errors import MocapdbError
 from mocapdb.models.decision import UNKNOWN
 
@@ -74,8 +74,6 @@ def check_labels_csv(
     reserved label, a clip with two labels), before a job reads any motion file: these
     failed only after the whole ingest. ``corpus`` reads it (default: an in-memory one, so
     that a command can check before it makes its database)."""
-    from mocapdb.corpus import connect  # the in-memory corpus of a check before any database
-
     own = corpus is None
     corpus = connect() if own else corpus
     try:
