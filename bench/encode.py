@@ -31,7 +31,6 @@ import pyarrow as pa
 from common import environment
 
 import mocapdb
-import mocapdb.kernels.tsvq as tsvq
 from mocapdb.kernels.features import Representation
 from mocapdb.kernels.tsvq import encode_full, encode_greedy, fit_tsvq, quantization_error
 from mocapdb.pipeline.codebooks import iter_clip_features, store_codebooks
@@ -43,7 +42,7 @@ TRAIN = "SELECT clip_id FROM clips WHERE corpus = 'hdm05' AND subject IN ('bd', 
 SECTIONS = ("fit", "udf", "full", "levels")
 VARIANTS = {
     "kernel": "encode_greedy(tree, X), the numpy kernel",
-    "kernel_before": "the kernel before this change (isfinite pass, root plane gathered)",
+    "kernel_before": "the numpy descent (gathered plane rows, row-wise einsum, 2048-row blocks)",
     "sql_fixed": "tsvq_encode over a staged FLOAT[59] Arrow table (what the encode stage runs)",
     "sql_list": "tsvq_encode over a staged FLOAT[] list table",
     "sql_before": "tsvq_encode's code path around the kernel before, FLOAT[59] in",
@@ -76,8 +75,9 @@ def naive_full(tree, X, level):
 
 
 def previous_greedy(tree, X):
-    """encode_greedy as it was: an isfinite pass over X first, the root plane gathered for
-    every row like the deeper ones."""
+    """encode_greedy in numpy, as it was before the compiled descent (kernels/tsvq_loops.py):
+    an isfinite pass over X, then per level a gather of each row's plane and a row-wise
+    einsum, in 2048-row blocks."""
     X = np.ascontiguousarray(X, dtype=np.float32)
     assert np.isfinite(X).all()
     codes = np.zeros(len(X), dtype=np.int64)
@@ -333,28 +333,6 @@ def bench_udf(con, tree, X32, others, reps):
         for level in (1, 7, 13)
     }
 
-    # The kernel's own block size (the rows it descends at once): 2048 is the default.
-    blocks = {}
-    default = tsvq._DESCENT_ROWS
-    for rows in (512, 2048, 4096, 16384, 65536):
-
-        def run(rows=rows):
-            tsvq._DESCENT_ROWS = rows
-            try:
-                return encode_greedy(tree, X32)
-            finally:
-                tsvq._DESCENT_ROWS = default
-
-        blocks[rows] = run
-    block_runs = interleaved(blocks, reps)
-    res["kernel_block_rows"] = {
-        str(rows): {
-            "frames_per_s": n / statistics.median(t),
-            "vs_2048": paired(block_runs, rows, 2048),
-        }
-        for rows, t in block_runs.items()
-    }
-
     # Other widths: the BVH rigs, each through SQL with a codebook of its width.
     res["other_widths"] = {}
     for dim, X in others.items():
@@ -455,13 +433,6 @@ def print_udf(u, n, dim):
         )
     )
     print(f"rows per UDF call: {u['rows_per_udf_call']}; goals met: {u['goals_met']}")
-    print(
-        "kernel block rows: "
-        + ", ".join(
-            f"{k}: {v['frames_per_s']:,.0f}/s ({v['vs_2048']:.2f}x)"
-            for k, v in u["kernel_block_rows"].items()
-        )
-    )
     for dim, v in u["other_widths"].items():
         if "udf_overhead" not in v:
             print(f"{dim}-d ({v['frames']:,} BVH frames): codes equal; too few frames to time")

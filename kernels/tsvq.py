@@ -6,12 +6,13 @@ refined by Lloyd iterations on the vectors that reached that node only. Level ``
 ``2**n`` codewords; the children of node ``i`` are ``2*i`` and ``2*i + 1`` (heap numbering),
 so a greedy code at level ``n`` is the level ``n + 1`` code shifted right by one bit.
 
-All nodes of a level are processed at once: the training vectors are kept sorted by node, so
-per-node sums are segment sums (``np.add.reduceat``), updated after each Lloyd step by the
-vectors that changed child only, and per-vector work is a gather of the vector's own node
-row. There is no Python loop over nodes.
+All nodes of a level are processed at once: one pass over the training vectors per Lloyd
+step decides each vector's side of its own node's plane, and the vectors that changed child
+update their nodes' running sums; there is no Python loop over nodes or vectors. The passes
+and the descent are compiled loops (:mod:`mocapdb.kernels.tsvq_loops`), which share the one
+dot product that makes every decision.
 
-Pure numpy: this module imports neither duckdb nor scikit-learn. Every error is a
+numpy and numba only: this module imports neither duckdb nor scikit-learn. Every error is a
 ``ValueError`` naming the parameter, the constraint and the value.
 
 Degenerate cases, so that every level is complete and every centroid finite:
@@ -40,6 +41,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from mocapdb.kernels.tsvq_loops import descend, move_vectors, node_spread, plane_sides
+
 __all__ = [
     "TSVQTree",
     "encode_full",
@@ -57,17 +60,6 @@ _SPLIT_FACTOR = 1e-2
 _SPLIT_FLOOR = 1e-6
 # Rows per block in the quantization error.
 _GREEDY_ROWS = 16384
-# In the fit's side decisions, a level whose nodes hold at least this many rows on average
-# broadcasts each node's plane over its (contiguous) rows instead of gathering a plane row
-# per vector: half the memory traffic, about 1.5-2x faster while nodes are few and large,
-# slower once the per-node calls outnumber the rows (measured on HDM05's part features:
-# 11,185 x 36-63 and 5,593 x 12 float32 rows, levels 0-6).
-_SEGMENT_MIN_ROWS = 1024
-# Rows per block in encode_greedy: the block and its gathered plane rows (2 x 2048 x 59
-# float32, ~1 MB) stay in a core's L2 across all levels; at 16384 rows (~8 MB) they do not,
-# and the descent took 1.2-1.4x as long (bench/encode.py, "kernel block rows"). It is also the
-# size of the vectors DuckDB hands the tsvq_encode UDF, so both run the same blocks.
-_DESCENT_ROWS = 2048
 # Target size of one (rows x codewords) float32 score block in the full search (16 MB):
 # fewer, larger matrix products lose less to BLAS thread start-up, which matters most when
 # the cores are shared (measured: 1024 rows at 4096 codewords beat 256 by 10-20%).
@@ -104,6 +96,9 @@ class TSVQTree:
     # Greedy decision planes, per level 0..depth-1: (w, t) with w = c[2i+1] - c[2i] and
     # t = midpoint . w, both relative to the root centroid. Derived, never stored.
     _planes: tuple[tuple[np.ndarray, np.ndarray], ...] = field(init=False, repr=False)
+    # The same planes stacked in heap order (level l's node i is row 2**l - 1 + i), for the
+    # compiled descent: (W (2**depth - 1, dim) float32, t (2**depth - 1,) float32).
+    _heap: tuple[np.ndarray, np.ndarray] = field(init=False, repr=False)
     # Full-search codebooks by level, built on first use (a UDF encodes batch after batch).
     _full: dict = field(init=False, repr=False)
 
@@ -146,6 +141,8 @@ class TSVQTree:
         object.__setattr__(self, "depth", depth)
         object.__setattr__(self, "dim", cents[0].shape[1])
         object.__setattr__(self, "_planes", planes)
+        heap_w = np.ascontiguousarray(np.concatenate([w for w, _ in planes]))
+        object.__setattr__(self, "_heap", (heap_w, np.concatenate([t for _, t in planes])))
         object.__setattr__(self, "_full", {})
 
     def __repr__(self) -> str:
@@ -274,27 +271,24 @@ def fit_tsvq(
         raise ValueError(f"'X' must have at least 1 row after subsample={subsample} (got {n_all})")
 
     root = X.astype(np.float64).mean(axis=0).astype(np.float32)
-    # Rows are kept sorted by node: Xc (n, d) float32 centred on the root, for the decisions
-    # (exactly what the encoder computes), and XT (d, n) float64, the same values, whose
-    # contiguous rows make segment sums fast. Per-node sums S, Q (of x and x**2) are carried
-    # from level to level and updated only by the vectors that change side.
+    # Xc, the vectors centred on the root in float32, is exactly what the encoder computes,
+    # for the decisions; X itself gives the float64 sums. Per-node count, sum and sum of
+    # squares are carried from level to level and updated only by the vectors that change
+    # side. The rows stay in place: each pass reads its node's plane by index.
     Xc = X - root
-    XT = np.ascontiguousarray(X.T, dtype=np.float64)
-    del X
+    X64 = X.astype(np.float64)
+    S, Q = X64.sum(axis=0)[None, :], (X64 * X64).sum(axis=0)[None, :]
+    del X64
     node = np.zeros(n, dtype=np.int64)
-    S, Q = XT.sum(axis=1)[None, :], (XT * XT).sum(axis=1)[None, :]
     cents = [root[None, :]]
     cnts = [np.array([n], dtype=np.int64)]
-    for lvl in range(depth):
+    for _ in range(depth):
         children, bit, (cnt, S, Q) = _grow_level(
-            Xc, XT, node, cents[-1], cnts[-1], S, Q, root, rng, n_iter, tol
+            X, Xc, node, cents[-1], cnts[-1], S, Q, root, rng, n_iter, tol
         )
         cents.append(children)
         cnts.append(cnt)
-        if lvl + 1 < depth:
-            node = 2 * node + bit
-            order = np.argsort(node, kind="stable")
-            node, Xc, XT = node[order], Xc[order], np.take(XT, order, axis=1)
+        node = 2 * node + bit
     return TSVQTree(tuple(cents), tuple(cnts))
 
 
@@ -317,45 +311,19 @@ def encode_greedy(tree: TSVQTree, X, level: int | None = None) -> np.ndarray:
         ``codes >> (level - m)`` (prefix property).
     """
     level = tree.depth if level is None else _check_level(tree, level)
-    # A column slice of wider frames is read in place: each block is copied (centred) into
-    # the scratch buffer anyway. Finiteness is checked per block from the first level's dots,
-    # which are NaN or inf for every row that is (a separate isfinite pass over X cost as much
-    # as a level); with no level to descend, here.
+    # A column slice of wider frames is read in place (the descent centres each row into a
+    # scratch vector anyway). Finiteness is read from the first level's dots, which are NaN
+    # or inf for every row that is (a separate isfinite pass over X cost as much as a
+    # level); with no level to descend, here.
     X = _as_vectors(X, tree.dim, contiguous=False, check_finite=level == 0)
     codes = np.zeros(len(X), dtype=np.int64)
     if not level:
         return codes
-    root = tree.centroids[0][0]
-    (w0,), (t0,) = tree._planes[0]
-    # Scratch reused by every block and level: fresh arrays per level cost page faults and
-    # allocator work comparable to the arithmetic. take(..., mode="clip") writes straight
-    # into its out= buffer (mode="raise" copies through a temporary); codes are always valid
-    # node indices. The arithmetic is _greater_side's (row-wise einsum over gathered plane
-    # rows, ties to 2i), so the codes are bit for bit those of the fit's decisions.
-    rows = min(_DESCENT_ROWS, len(X))
-    xc_buf, w_buf = np.empty((2, rows, tree.dim), dtype=np.float32)
-    dot_buf, t_buf = np.empty((2, rows), dtype=np.float32)
-    side_buf = np.empty(rows, dtype=bool)
-    for s in range(0, len(X), _DESCENT_ROWS):
-        m = min(_DESCENT_ROWS, len(X) - s)
-        xc = np.subtract(X[s : s + m], root, out=xc_buf[:m])
-        code = codes[s : s + m]
-        wg, dots, tg, side = w_buf[:m], dot_buf[:m], t_buf[:m], side_buf[:m]
-        # Level 0 has one plane: the same einsum over it broadcast, not gathered (the same
-        # inner loop and sum, so the same dots; tests compare with _greater_side).
-        np.einsum("ij,ij->i", xc, np.broadcast_to(w0, xc.shape), out=dots)
-        if not np.isfinite(dots).all():  # a NaN or inf row, or a dot beyond float32 range
-            if not np.isfinite(X[s : s + m]).all():
-                raise ValueError(_NOT_FINITE)
-        np.greater(dots, t0, out=side)
-        code += side
-        for w, t in tree._planes[1:level]:
-            np.take(w, code, axis=0, out=wg, mode="clip")
-            np.einsum("ij,ij->i", xc, wg, out=dots)
-            np.take(t, code, out=tg, mode="clip")
-            np.greater(dots, tg, out=side)
-            code <<= 1
-            code += side
+    W, t = tree._heap
+    # The decisions are the fit's own (tsvq_loops._dot), so the codes of the training
+    # vectors are bit for bit the fit's sides.
+    if descend(X, tree.centroids[0][0], W, t, level, codes) and not np.isfinite(X).all():
+        raise ValueError(_NOT_FINITE)  # else a dot beyond float32 range: a valid decision
     return codes
 
 
@@ -472,20 +440,20 @@ def quantization_error(tree: TSVQTree, X, codes, level: int | None = None) -> fl
 # --- kernels ----------------------------------------------------------------------------
 
 
-def _grow_level(Xc, XT, node, parent, cnt, S, Q, root, rng, n_iter, tol):
+def _grow_level(X, Xc, node, parent, cnt, S, Q, root, rng, n_iter, tol):
     """Split every node of one level and refine each pair of children by Lloyd iterations.
 
-    ``Xc`` (n, d) float32 and ``XT`` (d, n) float64 are the training vectors sorted by their
-    node ``node`` (n,), ``Xc`` centred on ``root`` (d,). ``parent`` (K, d) holds the level's
-    float32 codewords; ``cnt`` (K,), ``S`` and ``Q`` (K, d) the count, sum and sum of squares
-    of each node's vectors.
+    ``X`` (n, d) float32 are the training vectors, ``Xc`` the same centred on ``root`` (d,),
+    ``node`` (n,) each vector's node. ``parent`` (K, d) holds the level's float32 codewords;
+    ``cnt`` (K,), ``S`` and ``Q`` (K, d) the count, sum and sum of squares of each node's
+    vectors.
 
     Returns the children (2K, d) float32, each vector's side (n,) int64 under the children's
     float32 planes (what the encoder computes), and (cnt, S, Q) of the children.
     """
     K, d = parent.shape
     parent = parent.astype(np.float64)
-    splittable = (cnt >= 2) & (_spread(XT, cnt) > 0)
+    splittable = (cnt >= 2) & (node_spread(X, node, K) > 0)
     safe = np.maximum(cnt, 1)[:, None]
     mean = np.where((cnt > 0)[:, None], S / safe, parent)
     std = np.sqrt(np.maximum(Q / safe - mean**2, 0.0))
@@ -495,14 +463,13 @@ def _grow_level(Xc, XT, node, parent, cnt, S, Q, root, rng, n_iter, tol):
     children[~splittable] = parent[~splittable, None, :]
 
     # Running statistics of the 2i+1 children; every vector starts on the 2i side.
-    bit = np.zeros(len(node), dtype=np.int64)
-    # Large nodes: their planes broadcast over their rows (see _SEGMENT_MIN_ROWS).
-    bounds = np.searchsorted(node, np.arange(K + 1)) if K * _SEGMENT_MIN_ROWS <= len(node) else None
+    bit, new_bit = np.zeros((2, len(node)), dtype=np.int64)
     n1, S1, Q1 = np.zeros(K, dtype=np.int64), np.zeros((K, d)), np.zeros((K, d))
     total_sq, sse_prev = Q.sum(), np.inf
     for it in range(n_iter):
         w, t = _planes(children.reshape(2 * K, d), root)
-        moved = _move(bit, _sides(Xc, node, bounds, w, t), node, XT, n1, S1, Q1)
+        plane_sides(Xc, w, t, node, new_bit)
+        moved = move_vectors(bit, new_bit, node, X, n1, S1, Q1)
         if it and not moved:
             break
         n0, S0 = cnt - n1, S - S1
@@ -511,7 +478,7 @@ def _grow_level(Xc, XT, node, parent, cnt, S, Q, root, rng, n_iter, tol):
             children[:, side] = np.where(ok, sums / np.maximum(m, 1)[:, None], children[:, side])
         empty = splittable & ((n0 == 0) | (n1 == 0))
         if empty.any():
-            _reseed(children, empty, n0 == 0, XT, node, mean)
+            _reseed(children, empty, n0 == 0, X, node, mean)
             continue
         sse = (
             total_sq
@@ -526,50 +493,13 @@ def _grow_level(Xc, XT, node, parent, cnt, S, Q, root, rng, n_iter, tol):
 
     children = children.reshape(2 * K, d).astype(np.float32)
     w, t = _planes(children, root)
-    _move(bit, _sides(Xc, node, bounds, w, t), node, XT, n1, S1, Q1)
+    plane_sides(Xc, w, t, node, new_bit)
+    move_vectors(bit, new_bit, node, X, n1, S1, Q1)
 
     def interleave(a, b):
         return np.stack([a, b], axis=1).reshape((2 * K,) + a.shape[1:])
 
     return children, bit, (interleave(cnt - n1, n1), interleave(S - S1, S1), interleave(Q - Q1, Q1))
-
-
-def _move(bit, new_bit, node, XT, n1, S1, Q1) -> int:
-    """Move the vectors whose side changed from ``bit`` to ``new_bit``, updating the running
-    count, sum and sum of squares of the 2i+1 children. In place; returns how many moved."""
-    idx = np.flatnonzero(new_bit != bit)
-    if not len(idx):
-        return 0
-    nd = node[idx]
-    # +1 for a vector that joined its node's 2i+1 child, -1 for one that left it.
-    sign = (new_bit[idx] - bit[idx]).astype(np.float64)
-    vectors = np.take(XT, idx, axis=1)
-    squares = vectors * vectors
-    # A level's first pass moves about half the vectors, all to the 2i+1 side: no sign to
-    # apply. Otherwise in place; x * x * s and (x * s) * x are the same numbers (s = +-1).
-    if sign.min() < 0:
-        vectors *= sign
-        squares *= sign
-    first = np.flatnonzero(np.concatenate(([True], nd[1:] != nd[:-1])))
-    heads = nd[first]
-    S1[heads] += np.add.reduceat(vectors, first, axis=1).T
-    Q1[heads] += np.add.reduceat(squares, first, axis=1).T
-    n1 += np.bincount(nd, weights=sign, minlength=len(n1)).round().astype(np.int64)
-    bit[idx] = new_bit[idx]
-    return len(idx)
-
-
-def _spread(XT, cnt) -> np.ndarray:
-    """Largest per-dimension range (max - min) of each node's vectors, (K,); 0 if empty."""
-    spread = np.zeros(len(cnt))
-    occupied = cnt > 0
-    if occupied.any():
-        # reduceat over an empty segment would return the next element: skip them.
-        starts = (np.cumsum(cnt) - cnt)[occupied]
-        spread[occupied] = (
-            np.maximum.reduceat(XT, starts, axis=1) - np.minimum.reduceat(XT, starts, axis=1)
-        ).max(axis=0)
-    return spread
 
 
 def _planes(children: np.ndarray, origin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -588,52 +518,28 @@ def _planes(children: np.ndarray, origin: np.ndarray) -> tuple[np.ndarray, np.nd
 
 
 def _greater_side(xc: np.ndarray, node: np.ndarray, w: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """For each row, 1 if it lies on the ``2i+1`` side of its node's plane, else 0 (int64).
-
-    A row-wise einsum on the gathered plane rows: its result for a row depends only on that
-    row, so training, batch encoding and single-row encoding agree bit for bit. Ties go to
-    ``2i``, so a node with two identical children sends all its vectors to ``2i``.
-    """
+    """For each row of the centred vectors ``xc``, 1 if it lies on the ``2i+1`` side of its
+    node's plane, else 0 (int64): the fit's decision, and the encoder's at every level. Ties
+    go to ``2i``, so a node with two identical children sends all its vectors to ``2i``."""
     out = np.empty(len(xc), dtype=np.int64)
-    # Blocks of the descent's size: a block and its gathered plane rows stay in L2 (16384-row
-    # blocks took 1.2-1.3x as long).
-    for s in range(0, len(xc), _DESCENT_ROWS):
-        nd = node[s : s + _DESCENT_ROWS]
-        dots = np.einsum("ij,ij->i", xc[s : s + _DESCENT_ROWS], np.take(w, nd, axis=0))
-        out[s : s + _DESCENT_ROWS] = dots > np.take(t, nd)
-    return out
-
-
-def _sides(xc, node, bounds, w, t) -> np.ndarray:
-    """The side of every row: by node (``bounds``, rows sorted by node) or gathered (None)."""
-    return (
-        _greater_side(xc, node, w, t) if bounds is None else _greater_side_by_node(xc, bounds, w, t)
+    plane_sides(
+        np.ascontiguousarray(xc, dtype=np.float32),
+        np.ascontiguousarray(w, dtype=np.float32),
+        np.asarray(t, dtype=np.float32),
+        np.asarray(node, dtype=np.int64),
+        out,
     )
-
-
-def _greater_side_by_node(xc, bounds, w, t) -> np.ndarray:
-    """:func:`_greater_side` for rows sorted by node, node ``k`` holding rows
-    ``bounds[k]:bounds[k + 1]``: each node's plane broadcast over its rows, not gathered per
-    row. The same einsum inner loop and sum (as encode_greedy's first level), so the same
-    sides bit for bit (tests compare)."""
-    out = np.empty(len(xc), dtype=np.int64)
-    dots = np.empty(len(xc), dtype=np.float32)
-    for k in np.flatnonzero(np.diff(bounds)):
-        a, b = bounds[k], bounds[k + 1]
-        plane = np.broadcast_to(w[k], (b - a, xc.shape[1]))
-        np.einsum("ij,ij->i", xc[a:b], plane, out=dots[a:b])
-        np.greater(dots[a:b], t[k], out=out[a:b], casting="unsafe")
     return out
 
 
-def _reseed(children, empty, first_empty, XT, node, mean) -> None:
+def _reseed(children, empty, first_empty, X, node, mean) -> None:
     """Move the empty child of each ``empty`` node onto the node's vector farthest from the
     node mean (the other child's centroid, as it holds every vector). In place."""
     rows = np.flatnonzero(empty[node])
-    vectors = XT[:, rows].T
+    vectors = X[rows].astype(np.float64)
     diff = vectors - mean[node[rows]]
     dist = np.einsum("ij,ij->i", diff, diff)
-    # rows are sorted by node; within a node the farthest first, ties by row order.
+    # Per node the farthest first, ties by row order.
     order = np.lexsort((-dist, node[rows]))
     nd = node[rows][order]
     first = order[np.concatenate(([True], nd[1:] != nd[:-1]))]

@@ -219,11 +219,11 @@ def test_batch_and_single_row_encoding_agree():
     assert np.array_equal(encode_greedy(tree, X[:0]), np.empty(0, dtype=np.int64))
 
 
-@pytest.mark.parametrize("n", [1, 2047, 2048, 2049, 4097])
-def test_greedy_descent_blocks_keep_the_fits_decisions(n):
-    # encode_greedy descends in 2048-row blocks with reused buffers; its codes must stay
-    # those of the fit's own side decisions (_greater_side over the whole array), at every
-    # level, across block edges, with duplicated rows and a node that cannot split.
+@pytest.mark.parametrize("n", [1, 2, 3, 2047, 2048, 2049, 4097])
+def test_greedy_descent_keeps_the_fits_decisions(n):
+    # encode_greedy descends four rows at a time (a tail of 1-3 rows at the end); its codes
+    # must stay those of the fit's own side decisions (_greater_side over the whole array),
+    # at every level, with duplicated rows and a node that cannot split.
     from mocapdb.kernels.tsvq import _greater_side
 
     X = np.concatenate([blobs(n=n, seed=n)[: n - n // 4], np.repeat(blobs(n=4)[:1], n // 4, 0)])
@@ -238,31 +238,30 @@ def test_greedy_descent_blocks_keep_the_fits_decisions(n):
 
 
 @pytest.mark.parametrize("K", [1, 2, 5, 16])
-def test_sides_by_node_are_the_gathered_sides_bit_for_bit(K):
-    # The fit decides large nodes' sides with each plane broadcast over the node's rows
-    # (_greater_side_by_node), small ones with a plane row gathered per row (_greater_side,
-    # what encode_greedy computes): the two must agree exactly, ties (rows on the plane, a
-    # node with two equal children) and empty nodes included.
-    from mocapdb.kernels.tsvq import _greater_side, _greater_side_by_node
+def test_sides_break_ties_to_the_first_child_and_leave_empty_nodes_alone(K):
+    # The fit's side of each row is its own node's plane test, rows in any order (they are
+    # no longer sorted by node). Integer vectors make every dot exact, whatever order the
+    # compiled sum takes, so a row on its plane is a true tie: it goes to 2i, as does every
+    # row of a node with two equal children (w = 0, t = 0).
+    from mocapdb.kernels.tsvq import _greater_side
 
     rng = np.random.default_rng(K)
     n, d = 3000, 37
-    xc = rng.normal(size=(n, d)).astype(np.float32) * rng.uniform(0.01, 100, size=d).astype(
-        np.float32
-    )
-    node = np.sort(rng.integers(0, K, n))
+    xc = rng.integers(-8, 9, size=(n, d)).astype(np.float32)
+    node = rng.integers(0, K, n)
     if K > 2:
         node[node == K - 1] = K - 2  # the last node empty
-    w = rng.normal(size=(K, d)).astype(np.float32)
-    t = rng.normal(size=K).astype(np.float32)
-    w[0], t[0] = 0.0, 0.0  # two equal children: every dot is 0, a tie to 2i
+    w = rng.integers(-3, 4, size=(K, d)).astype(np.float32)
+    t = rng.integers(-20, 21, size=K).astype(np.float32)
+    w[0], t[0] = 0.0, 0.0
+    dots = np.einsum("ij,ij->i", xc.astype(np.float64), w[node].astype(np.float64))
     if K > 1:  # node 1's plane through one of its rows
-        row = np.flatnonzero(node == 1)[0]
-        t[1] = np.einsum("ij,ij->i", xc[row : row + 1], w[1:2])[0]
-    bounds = np.searchsorted(node, np.arange(K + 1))
-    by_node = _greater_side_by_node(xc, bounds, w, t)
-    assert np.array_equal(by_node, _greater_side(xc, node, w, t))
-    assert not by_node[node == 0].any()
+        t[1] = dots[np.flatnonzero(node == 1)[0]]
+    sides = _greater_side(xc, node, w, t)
+    assert np.array_equal(sides, (dots > t[node]).astype(np.int64))
+    assert not sides[node == 0].any()
+    if K > 1:
+        assert sides[np.flatnonzero(node == 1)[0]] == 0
 
 
 @pytest.mark.parametrize(
