@@ -1,5 +1,6 @@
 """Encoding benchmark on the real corpus: TSVQ fit, greedy and full-search encoding, the SQL
-UDF beside the numpy kernel, and how often greedy and full search disagree.
+UDF beside the kernel (compiled, kernels/tsvq_loops.py) and the numpy descent before it, and
+how often greedy and full search disagree.
 
 Everything runs in one process on the same arrays. Variants that are compared run
 interleaved, once each per repetition, and the figures are medians over repetitions; a
@@ -41,7 +42,7 @@ ROOT = Path(__file__).resolve().parents[1]
 TRAIN = "SELECT clip_id FROM clips WHERE corpus = 'hdm05' AND subject IN ('bd', 'bk', 'dg')"
 SECTIONS = ("fit", "udf", "full", "levels")
 VARIANTS = {
-    "kernel": "encode_greedy(tree, X), the numpy kernel",
+    "kernel": "encode_greedy(tree, X), the compiled descent",
     "kernel_before": "the numpy descent (gathered plane rows, row-wise einsum, 2048-row blocks)",
     "sql_fixed": "tsvq_encode over a staged FLOAT[59] Arrow table (what the encode stage runs)",
     "sql_list": "tsvq_encode over a staged FLOAT[] list table",
@@ -193,7 +194,7 @@ def bench_fit(X_train, X_all, reps):
 
 
 def bench_udf(con, tree, X32, others, reps):
-    """SQL UDF vs numpy kernel, greedy level 13, same frames, interleaved."""
+    """SQL UDF vs the kernel, greedy level 13, same frames, interleaved."""
     n = len(X32)
     rows_per_call = Counter()
 

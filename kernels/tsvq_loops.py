@@ -4,7 +4,7 @@ Both are a d-dimensional dot product per vector and level, which numpy can only 
 gather of each vector's plane row followed by a row-wise ``einsum``, with temporaries of the
 whole block at every step. On HDM05's part features (11,185 x 12-63 float32 rows per tree,
 depth 7, 5 Lloyd iterations) the numpy fit took 12-44 ms a tree and these loops 6-16 ms, with
-the same trees; the descent of 44,740 frames 4-15 ms against 1.2-3.0 ms, with the same codes
+the same trees; the descent of 44,740 frames 3.7-14.7 ms against 1.2-3.8 ms, with the same codes
 (kernels/tsvq.py has the measurements' context; bench/fit_profile.py the model's).
 
 One dot product, :func:`_dot`, is every decision the fit and the encoder make: the fit's
