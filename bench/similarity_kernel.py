@@ -3,8 +3,9 @@
 Compares, on the same synthetic motion strings, the pairwise reference
 (:func:`similarity`: one suffix sort of ``S1 # S2 $`` per pair), one query against many
 strings (:func:`similarity_many`: one generalized suffix sort per query) and test-by-train
-matrices (:func:`similarity_matrix`: one generalized suffix sort for all pairs), beside the
-paper's reported 0.5 ms per pair (Core 2 Duo T6500, Section III-C).
+matrices (:func:`similarity_matrix`: one generalized suffix sort for all pairs, its per-query
+sweep compiled), beside the same sweep in numpy as it was before (``previous_similarity.py``)
+and the paper's reported 0.5 ms per pair (Core 2 Duo T6500, Section III-C).
 
 The strings look like real ones: run-collapsed code sequences of 50-600 symbols, each made of
 chunks (5-40 symbols) copied from its class's prototype (sometimes from another class's),
@@ -31,6 +32,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 from common import environment  # noqa: E402  (bench/common.py)
+from previous_similarity import numpy_matrix  # noqa: E402  (the same run's baseline)
 from synthetic import chunk_mosaic  # noqa: E402
 
 from mocapdb.kernels import similarity as sim  # noqa: E402
@@ -42,6 +44,8 @@ SCENARIOS = {
     "pool-8192": (8192, None),
     "pool-4096-zipf": (4096, 1.1),
     "dense-64 (worst case)": (64, None),
+    # The improved model's string term: level-3 codes, 8 codewords.
+    "level-3 (8 codewords)": (8, None),
 }
 
 
@@ -125,6 +129,8 @@ def run_scenario(name, alphabet, zipf, args, rng):
 
     secs, mat = best_of(args.repeats, lambda: sim.similarity_matrix(queries, strings))
     rows.append((f"similarity_matrix ({len(queries)} x {len(strings)})", n_pairs, secs))
+    secs, before = best_of(args.repeats, lambda: numpy_matrix(queries, strings))
+    rows.append(("  the numpy sweep before it", n_pairs, secs))
 
     # The paper's protocol: 278 clips, 5-fold cross-validation; every fold's test x train
     # block is a slice of the collection's all-pairs matrix.
@@ -135,6 +141,7 @@ def run_scenario(name, alphabet, zipf, args, rng):
     exact = all(
         (mat.l[i, j], mat.t[i, j]) == (r.l, r.t) for (i, j), r in zip(sample, ref, strict=True)
     ) and bool(np.array_equal(many.t, mat.t[0]) and np.array_equal(many.l, mat.l[0]))
+    exact = exact and bool(np.array_equal(before[0], mat.l) and np.array_equal(before[1], mat.t))
     lengths = np.array([s.size for s in queries + strings])
     return {
         "scenario": name,

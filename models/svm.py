@@ -19,6 +19,8 @@ from sklearn.metrics.pairwise import additive_chi2_kernel, euclidean_distances
 from sklearn.svm import SVC
 from sklearn.utils.extmath import row_norms
 
+from mocapdb.kernels.ovo_loops import tally
+
 try:  # scikit-learn's own libsvm binding (private; see fit_held_out)
     from sklearn.svm import _libsvm
 except ImportError:  # pragma: no cover - a scikit-learn without it: SVC itself is used
@@ -37,6 +39,8 @@ __all__ = [
     "ovo_votes",
     "select_svm",
 ]
+
+_NO_MARGINS = np.empty((0, 0))  # tally() without the weakest wins
 
 # "rbf": the paper's Gaussian kernel on the histograms. "hellinger": RBF on the square roots
 # (the Hellinger distance between histograms). "chi2": exp(-gamma * chi-square distance).
@@ -243,21 +247,14 @@ def ovo_votes(svc: SVC, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     n_classes = len(svc.classes_)
     dec = np.asarray(svc.decision_function(K), dtype=np.float64)
     n = len(dec)
-    votes = np.zeros((n, n_classes))
-    conf = np.zeros((n, n_classes))
     if n_classes == 2:
         # scikit-learn flips the sign for two classes: positive means classes_[1].
         dec = -dec.reshape(n, 1)
-    k = 0
-    for i in range(n_classes):
-        for j in range(i + 1, n_classes):
-            # libsvm's one-against-one convention: a positive value is a vote for class i.
-            wins_i = dec[:, k] > 0
-            votes[:, i] += wins_i
-            votes[:, j] += ~wins_i
-            conf[:, i] += dec[:, k]
-            conf[:, j] -= dec[:, k]
-            k += 1
+    votes = np.zeros((n, n_classes))
+    conf = np.zeros((n, n_classes))
+    # libsvm's one-against-one convention: a positive value is a vote for the pair's first
+    # class (compiled: kernels/ovo_loops.py).
+    tally(np.ascontiguousarray(dec), votes, conf, _NO_MARGINS, True)
     return votes, conf
 
 
@@ -282,20 +279,11 @@ def class_margins(svc: SVC, K: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.n
     n = len(dec)
     if k == 2:
         dec = -dec.reshape(n, 1)
-    M = np.full((n, k, k), np.inf)  # M[:, i, j]: margin of i over j
+    weakest = np.full((n, k), np.inf)  # the smallest margin of i over any j
     votes = np.zeros((n, k))
     conf = np.zeros((n, k))
-    p = 0
-    for i in range(k):
-        for j in range(i + 1, k):
-            d = dec[:, p]
-            M[:, i, j], M[:, j, i] = d, -d
-            votes[:, i] += d > 0
-            votes[:, j] += d <= 0
-            conf[:, i] += d
-            conf[:, j] -= d
-            p += 1
-    return np.argmax(break_ties(votes, conf), axis=1), M.min(axis=2), votes
+    tally(np.ascontiguousarray(dec), votes, conf, weakest, False)
+    return np.argmax(break_ties(votes, conf), axis=1), weakest, votes
 
 
 def cv_table(table: dict) -> dict[str, list]:

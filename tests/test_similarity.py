@@ -14,7 +14,6 @@ import pytest  # noqa: E402
 from hypothesis import given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
-from mocapdb.kernels import similarity as sim  # noqa: E402
 from mocapdb.kernels.similarity import (  # noqa: E402
     Similarity,
     similarity,
@@ -209,12 +208,6 @@ def test_large_symbols_are_not_truncated_to_bytes():
 # Batched == pairwise
 
 
-@pytest.fixture(params=["buckets", "full sweep"])
-def sweep(request, monkeypatch):
-    # Both code paths of the per-query sweep must agree with the reference.
-    monkeypatch.setattr(sim, "_FULL_SWEEP_SHARE", 1.0 if request.param == "buckets" else 0.0)
-
-
 def random_strings(rng, n, alphabet, max_len):
     out = []
     for _ in range(n):
@@ -226,7 +219,7 @@ def random_strings(rng, n, alphabet, max_len):
 
 
 @pytest.mark.parametrize(("alphabet", "max_len"), [(3, 12), (40, 30), (70000, 20)])
-def test_matrix_equals_pairwise(sweep, alphabet, max_len):
+def test_matrix_equals_pairwise(alphabet, max_len):
     rng = np.random.default_rng(alphabet)
     queries = random_strings(rng, 6, alphabet, max_len)
     strings = random_strings(rng, 9, alphabet, max_len) + queries[:2]
@@ -241,7 +234,7 @@ def test_matrix_equals_pairwise(sweep, alphabet, max_len):
 
 
 @pytest.mark.parametrize("alphabet", [2, 50])
-def test_matrix_of_a_collection_with_itself(sweep, alphabet):
+def test_matrix_of_a_collection_with_itself(alphabet):
     # Indexed once: every ordered pair and the diagonal (a string against a copy of itself)
     # must still follow '#' < '$', so common tails are the test.
     rng = np.random.default_rng(alphabet)
@@ -262,6 +255,18 @@ def test_many_equals_pairwise(query, strings):
     res = similarity_many(query, strings)
     assert res.l.tolist() == [similarity(query, s).l for s in strings]
     assert res.t.tolist() == [similarity(query, s).t for s in strings]
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(st.lists(st.integers(0, 3), max_size=10), min_size=1, max_size=8))
+def test_matrix_equals_pairwise_on_tiny_alphabets(strings):
+    # Four symbols: common tails (tie groups the query's suffix moves to the front of),
+    # copies, empty strings and buckets that hold most ranks, in one index.
+    res = similarity_matrix(strings)
+    for i, a in enumerate(strings):
+        for j, b in enumerate(strings):
+            ref = similarity(a, b)
+            assert (res.l[i, j], res.t[i, j]) == (ref.l, ref.t)
 
 
 def test_matrix_with_no_strings():

@@ -91,3 +91,59 @@ def test_held_out_fits_print_nothing(capfd):
     K = np.exp(-svm.distances(np.eye(6) + 0.1, np.eye(6) + 0.1, "hellinger"))
     svm.fit_held_out(K, np.arange(6) % 2, 1.0)
     assert capfd.readouterr().out == ""
+
+
+class _Decisions:
+    """A fitted SVC's two attributes the tallies read, over given decision values."""
+
+    def __init__(self, n_classes, dec):
+        self.classes_ = np.arange(n_classes)
+        self._dec = dec
+
+    def decision_function(self, K):
+        return self._dec
+
+
+def _pairwise_reference(dec, k):
+    """The tallies as plain loops over the pairs, with numpy columns."""
+    M = np.full((len(dec), k, k), np.inf)
+    votes, conf = np.zeros((len(dec), k)), np.zeros((len(dec), k))
+    p = 0
+    for i in range(k):
+        for j in range(i + 1, k):
+            d = dec[:, p]
+            M[:, i, j], M[:, j, i] = d, -d
+            votes[:, i] += d > 0
+            votes[:, j] += d <= 0
+            conf[:, i] += d
+            conf[:, j] -= d
+            p += 1
+    return votes, conf, M.min(axis=2)
+
+
+@pytest.mark.parametrize("k", [3, 5, 11])
+def test_vote_tallies_equal_the_pairwise_loops_bit_for_bit(k):
+    rng = np.random.default_rng(k)
+    dec = rng.normal(size=(40, k * (k - 1) // 2)) * 10.0 ** rng.integers(-8, 3, (40, 1))
+    dec[::7] = 0.0  # exact zeros: a vote for the second class
+    votes, conf, weakest = _pairwise_reference(dec, k)
+    svc = _Decisions(k, dec)
+    got_votes, got_conf = svm.ovo_votes(svc, None)
+    np.testing.assert_array_equal(got_votes, votes)
+    assert got_conf.tobytes() == conf.tobytes()
+    pred, got_weakest, got_votes = svm.class_margins(svc, None)
+    np.testing.assert_array_equal(got_votes, votes)
+    np.testing.assert_array_equal(got_weakest, weakest)  # equal values (0.0 and -0.0 alike)
+    np.testing.assert_array_equal(pred, np.argmax(svm.break_ties(votes, conf), axis=1))
+
+
+def test_two_class_tallies_follow_scikit_learns_sign():
+    # decision_function > 0 means classes_[1] for two classes (the binary shape); 0 goes
+    # to classes_[1] too (libsvm's "> 0" for the first class, after the flip).
+    dec = np.array([2.0, -1.0, 0.0])
+    votes, conf = svm.ovo_votes(_Decisions(2, dec), None)
+    np.testing.assert_array_equal(votes, [[0, 1], [1, 0], [0, 1]])
+    np.testing.assert_array_equal(conf, [[-2, 2], [1, -1], [0, 0]])
+    pred, weakest, _ = svm.class_margins(_Decisions(2, dec), None)
+    np.testing.assert_array_equal(pred, [1, 0, 1])
+    np.testing.assert_array_equal(weakest, [[-2, 2], [1, -1], [0, 0]])
