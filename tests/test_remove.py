@@ -248,3 +248,57 @@ def test_an_ingest_names_only_gone_files_under_the_folders_it_walks(tmp_path):
         assert note.startswith("1 stored clip whose file is gone: 06_01;"), note
     finally:
         con.close()
+
+
+@pytest.mark.parametrize("how", ["unmounted", "emptied"])
+def test_missing_refuses_clips_whose_whole_folder_is_gone(job, how):
+    # An unmounted disk (the folder is missing) or a folder emptied by a copy in progress:
+    # every file gone at once is not a deleted take, and removing would cost the labels.
+    root, db = job
+    amc = root / "data" / "amc"
+    if how == "unmounted":
+        amc.rename(root / "elsewhere")
+    else:
+        for f in amc.iterdir():
+            f.unlink()
+    before = all_rows(db)
+    for args in (["--missing"], ["--missing", "--dry-run"]):
+        r = cli("remove", *args, "--db", db)
+        assert r.exit_code == 1, r.output
+        assert f"the files of 13 clips are gone with their whole folder ({amc.resolve()}: " in (
+            r.output
+        ), r.output
+        assert "Nothing was removed; `--gone-folders` removes them too" in r.output
+        assert all_rows(db) == before
+
+    r = cli("remove", "--missing", "--gone-folders", "--dry-run", "--db", db)
+    assert r.exit_code == 0, r.output
+    assert r.output.splitlines()[-1] == "would remove 13 clips" and all_rows(db) == before
+    r = cli("remove", "--missing", "--gone-folders", "--db", db)
+    assert r.exit_code == 0, r.output
+    assert r.output.splitlines()[-1] == "removed 13 clips"
+    assert all_rows(db)["clips"] == 0
+
+
+def test_missing_with_a_vanished_folder_removes_nothing_elsewhere_either(job):
+    # A take deleted beside other files, and a second folder gone whole: the refusal is for
+    # the whole command (one transaction, as the user asked for both or neither).
+    root, db = job
+    other = root / "data" / "more"
+    write_clip(other, "04_01", n_frames=60, seed=99)
+    r = cli("ingest", other, "--db", db)
+    assert r.exit_code == 0, r.output
+    (root / "data" / "amc" / "03_05.amc").unlink()
+    (other / "amc").rename(root / "away")
+    before = all_rows(db)
+    r = cli("remove", "--missing", "--db", db)
+    assert r.exit_code == 1 and "the files of 1 clip are gone with their whole folder" in r.output
+    assert all_rows(db) == before
+    r = cli("remove", "03_05", "--db", db)  # named by id, the take goes
+    assert r.exit_code == 0 and r.output.splitlines()[-1] == "removed 1 clip", r.output
+
+
+def test_gone_folders_goes_with_missing(job):
+    _, db = job
+    r = cli("remove", "02_01", "--gone-folders", "--db", db)
+    assert r.exit_code == 2 and "--gone-folders goes with --missing" in r.stderr

@@ -140,15 +140,22 @@ def ingest(paths, db_path, corpus, asf, fps, replace, verify, max_mb, max_frames
 @click.argument("clip_ids", nargs=-1)
 @db_option
 @click.option("--missing", is_flag=True, help="Also every clip whose source file is gone.")
+@click.option(
+    "--gone-folders",
+    is_flag=True,
+    help="With --missing: also the clips whose whole folder is missing or empty (refused "
+    "without it: an unmounted disk looks like that).",
+)
 @click.option("--dry-run", is_flag=True, help="Say what would be removed; change nothing.")
 @library_errors
-def remove(clip_ids, db_path, missing, dry_run):
+def remove(clip_ids, db_path, missing, gone_folders, dry_run):
     """Take clips out of the database, with their labels, codes, predictions and segments.
 
     Ingest never drops a clip whose file has gone (an unmounted disk must not cost its
     labels): it says which ones, and this removes them. One transaction: a clip goes whole
     or stays whole. A clip whose file is still there comes back at the next ingest of its
-    folder.
+    folder. --missing refuses, removing nothing, when a gone file's whole folder is missing
+    or empty, unless --gone-folders says to remove those clips too.
 
     \b
     Example:
@@ -157,8 +164,12 @@ def remove(clip_ids, db_path, missing, dry_run):
     """
     if not clip_ids and not missing:
         raise click.UsageError("name the clips to remove, or pass --missing")
+    if gone_folders and not missing:
+        raise click.UsageError("--gone-folders goes with --missing")
     with open_corpus(db_path, read_only=dry_run) as db:
-        report = remove_clips(db, clip_ids, missing=missing, dry_run=dry_run)
+        report = remove_clips(
+            db, clip_ids, missing=missing, gone_folders=gone_folders, dry_run=dry_run
+        )
     for clip_id in report.removed:
         click.echo(f"{report.verb}: {clip_id}")
     if present := report.present_note():

@@ -4,7 +4,8 @@ An archive changes under a database: a bad take is deleted, a file is renamed (i
 its clip id, so the renamed file comes in as a new clip beside the old one). Ingest never
 deletes a clip on its own, since a file missing for a while (an unmounted disk, a folder
 being copied) must not cost its labels and predictions. It says which clips' files are
-gone (:func:`gone_note`), and :func:`remove_clips` takes them out when the user says so.
+gone (:func:`gone_note`), and :func:`remove_clips` takes them out when the user says so;
+not, unless told twice, the clips of a folder that is gone or empty as a whole.
 
 A removal is one transaction: the clip rows and every row derived from them
 (``remove.sql``) go together or not at all. The frames Parquet files are deleted after the
@@ -23,7 +24,7 @@ from mocapdb.corpus import Corpus
 from mocapdb.errors import MocapdbError
 from mocapdb.pipeline.clip_store import sweep_orphans
 
-__all__ = ["Removal", "gone_clips", "gone_note", "remove_clips"]
+__all__ = ["Removal", "gone_clips", "gone_note", "remove_clips", "vanished_folders"]
 
 # Clip ids a message names before it says "and N more".
 _NAMED = 5
@@ -96,13 +97,25 @@ def gone_note(stored, under, new_clips=()) -> str | None:
     )
 
 
-def remove_clips(corpus: Corpus, clip_ids=(), *, missing: bool = False, dry_run: bool = False):
+def remove_clips(
+    corpus: Corpus,
+    clip_ids=(),
+    *,
+    missing: bool = False,
+    gone_folders: bool = False,
+    dry_run: bool = False,
+):
     """Remove the clips ``clip_ids`` (and, with ``missing``, every clip whose source file is
     gone) with every row derived from them, in one transaction, then their frames files;
     the :class:`Removal` also says whose files are still there and which models were
     trained on them. ``dry_run``: the same report, nothing changed.
 
-    Raises MocapdbError, before anything changes, if an id is not a stored clip.
+    ``missing`` leaves alone the clips whose whole folder is gone or empty, and refuses:
+    that is what an unmounted disk or a folder being copied looks like, and removing them
+    would cost their labels (:func:`vanished_folders`). ``gone_folders`` removes them too.
+
+    Raises MocapdbError, before anything changes, if an id is not a stored clip, or if
+    ``missing`` finds clips in vanished folders without ``gone_folders``.
     """
     ids = list(dict.fromkeys(str(c) for c in clip_ids))
     stored = corpus.q.remove.clip_sources()
@@ -112,7 +125,16 @@ def remove_clips(corpus: Corpus, clip_ids=(), *, missing: bool = False, dry_run:
         named = _some([repr(c) for c in unknown])
         raise MocapdbError(f"no clip {named} in the database (nothing was removed)")
     if missing:
-        ids = list(dict.fromkeys([*ids, *(c for c, _, _ in gone_clips(stored))]))
+        gone = gone_clips(stored)
+        vanished = [] if gone_folders else vanished_folders([source for _, source, _ in gone])
+        if vanished:
+            n = sum(os.path.dirname(source) in vanished for _, source, _ in gone)
+            raise MocapdbError(
+                f"the files of {n} clip{'' if n == 1 else 's'} are gone with their whole "
+                f"folder ({_some(vanished)}: missing or empty): is a disk unmounted or a "
+                "folder being copied? Nothing was removed; `--gone-folders` removes them too"
+            )
+        ids = list(dict.fromkeys([*ids, *(c for c, _, _ in gone)]))
     report = Removal(
         removed=sorted(ids),
         file_present=sorted(c for c in ids if os.path.lexists(sources[c])),
@@ -128,6 +150,22 @@ def remove_clips(corpus: Corpus, clip_ids=(), *, missing: bool = False, dry_run:
     corpus.refresh_frames_view()
     sweep_orphans(corpus)  # the removed clips' frames files, now pointed to by no row
     return report
+
+
+def vanished_folders(sources) -> list[str]:
+    """The folders of ``sources`` (paths of files that are gone) that are missing or hold
+    nothing at all, sorted: not a deleted take (its folder still holds the others) but a
+    disk that is not mounted, or a folder moved or being copied."""
+    out = []
+    for folder in sorted({os.path.dirname(s) for s in sources}):
+        try:
+            with os.scandir(folder) as entries:
+                empty = next(entries, None) is None
+        except OSError:  # missing, or no longer a folder we can read
+            empty = True
+        if empty:
+            out.append(folder)
+    return out
 
 
 def _some(names: list[str]) -> str:
