@@ -27,6 +27,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from mocapdb.kernels.tsvq_loops import sibling_planes
+
 __all__ = [
     "centred_range_counts",
     "centred_thresholds",
@@ -59,18 +61,18 @@ def tree_planes(centroids, level: int) -> tuple[np.ndarray, np.ndarray, np.ndarr
     """
     if not 1 <= level < len(centroids):
         raise ValueError(f"'level' must be in [1, {len(centroids) - 1}] (got {level})")
-    # The encoder's own planes (kernels.tsvq._planes): float64 relative to the root, then
+    # The encoder's own planes (the fit's sibling_planes): float64 relative to the root, then
     # float32 as the encoder keeps them.
     origin = np.asarray(centroids[0][0], dtype=np.float64)
     ws, ts = [], []
     for lvl in range(1, level + 1):
-        ch = np.asarray(centroids[lvl], dtype=np.float64) - origin
-        a, b = ch[0::2], ch[1::2]
-        w = b - a
+        ch = np.ascontiguousarray(centroids[lvl])
+        w, t = np.empty((len(ch) // 2, ch.shape[1]), np.float32), np.empty(len(ch) // 2, np.float32)
+        sibling_planes(ch, origin, w, t)
         ws.append(w)
-        ts.append(np.einsum("ij,ij->i", 0.5 * (a + b), w))
-    W = np.vstack(ws).T.astype(np.float32, order="C")
-    return origin.astype(np.float32), W, np.concatenate(ts).astype(np.float32)
+        ts.append(t)
+    W = np.ascontiguousarray(np.vstack(ws).T)
+    return origin.astype(np.float32), W, np.concatenate(ts)
 
 
 def project(X: np.ndarray, origin: np.ndarray, W: np.ndarray, dtype=np.float32) -> np.ndarray:

@@ -8,9 +8,9 @@ so a greedy code at level ``n`` is the level ``n + 1`` code shifted right by one
 
 All nodes of a level are processed at once: one pass over the training vectors per Lloyd
 step decides each vector's side of its own node's plane, and the vectors that changed child
-update their nodes' running sums; there is no Python loop over nodes or vectors. The passes
-and the descent are compiled loops (:mod:`mocapdb.kernels.tsvq_loops`), which share the one
-dot product that makes every decision.
+update their nodes' running sums. A level's iterations and the descent are compiled loops
+(:mod:`mocapdb.kernels.tsvq_loops`), which share the one dot product that makes every
+decision and the one function that draws the planes.
 
 numpy and numba only: this module imports neither duckdb nor scikit-learn. Every error is a
 ``ValueError`` naming the parameter, the constraint and the value.
@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mocapdb.kernels.tsvq_loops import descend, move_vectors, node_spread, plane_sides
+from mocapdb.kernels.tsvq_loops import descend, grow_level, plane_sides, sibling_planes
 
 __all__ = [
     "TSVQTree",
@@ -51,13 +51,11 @@ __all__ = [
     "quantization_error",
 ]
 
-# A split moves the two children off the parent by this fraction of the per-dimension std,
-# plus an absolute floor so that a node whose spread rounds to 0 in some dimension still gets
-# a non-zero split direction. With a symmetric +-delta the first Lloyd partition is the
-# hyperplane through the mean orthogonal to delta, whatever the scale, so the scale only has to
-# be small and representable.
-_SPLIT_FACTOR = 1e-2
-_SPLIT_FLOOR = 1e-6
+# A split moves the two children off the parent by a fraction of the per-dimension std, plus
+# an absolute floor so that a node whose spread rounds to 0 in some dimension still gets a
+# non-zero split direction (tsvq_loops._SPLIT_FACTOR, _SPLIT_FLOOR). With a symmetric +-delta
+# the first Lloyd partition is the hyperplane through the mean orthogonal to delta, whatever
+# the scale, so the scale only has to be small and representable.
 # Rows per block in the quantization error.
 _GREEDY_ROWS = 16384
 # Target size of one (rows x codewords) float32 score block in the full search (16 MB):
@@ -282,9 +280,12 @@ def fit_tsvq(
     node = np.zeros(n, dtype=np.int64)
     cents = [root[None, :]]
     cnts = [np.array([n], dtype=np.int64)]
-    for _ in range(depth):
-        children, bit, (cnt, S, Q) = _grow_level(
-            X, Xc, node, cents[-1], cnts[-1], S, Q, root, rng, n_iter, tol
+    origin = root.astype(np.float64)
+    for level in range(depth):
+        # The split directions' random signs, drawn here: the same stream as ever.
+        signs = rng.choice(np.array([-1.0, 1.0]), size=(2**level, d))
+        children, bit, cnt, S, Q = grow_level(
+            X, Xc, node, cents[-1], cnts[-1], S, Q, origin, signs, n_iter, float(tol)
         )
         cents.append(children)
         cnts.append(cnt)
@@ -440,81 +441,16 @@ def quantization_error(tree: TSVQTree, X, codes, level: int | None = None) -> fl
 # --- kernels ----------------------------------------------------------------------------
 
 
-def _grow_level(X, Xc, node, parent, cnt, S, Q, root, rng, n_iter, tol):
-    """Split every node of one level and refine each pair of children by Lloyd iterations.
-
-    ``X`` (n, d) float32 are the training vectors, ``Xc`` the same centred on ``root`` (d,),
-    ``node`` (n,) each vector's node. ``parent`` (K, d) holds the level's float32 codewords;
-    ``cnt`` (K,), ``S`` and ``Q`` (K, d) the count, sum and sum of squares of each node's
-    vectors.
-
-    Returns the children (2K, d) float32, each vector's side (n,) int64 under the children's
-    float32 planes (what the encoder computes), and (cnt, S, Q) of the children.
-    """
-    K, d = parent.shape
-    parent = parent.astype(np.float64)
-    splittable = (cnt >= 2) & (node_spread(X, node, K) > 0)
-    safe = np.maximum(cnt, 1)[:, None]
-    mean = np.where((cnt > 0)[:, None], S / safe, parent)
-    std = np.sqrt(np.maximum(Q / safe - mean**2, 0.0))
-    delta = rng.choice(np.array([-1.0, 1.0]), size=(K, d)) * (_SPLIT_FACTOR * std + _SPLIT_FLOOR)
-    # children[i] = (child 2i, child 2i+1); a node that cannot split gets two exact copies.
-    children = np.stack([mean - delta, mean + delta], axis=1)
-    children[~splittable] = parent[~splittable, None, :]
-
-    # Running statistics of the 2i+1 children; every vector starts on the 2i side.
-    bit, new_bit = np.zeros((2, len(node)), dtype=np.int64)
-    n1, S1, Q1 = np.zeros(K, dtype=np.int64), np.zeros((K, d)), np.zeros((K, d))
-    total_sq, sse_prev = Q.sum(), np.inf
-    for it in range(n_iter):
-        w, t = _planes(children.reshape(2 * K, d), root)
-        plane_sides(Xc, w, t, node, new_bit)
-        moved = move_vectors(bit, new_bit, node, X, n1, S1, Q1)
-        if it and not moved:
-            break
-        n0, S0 = cnt - n1, S - S1
-        for side, (m, sums) in enumerate(((n0, S0), (n1, S1))):
-            ok = (splittable & (m > 0))[:, None]
-            children[:, side] = np.where(ok, sums / np.maximum(m, 1)[:, None], children[:, side])
-        empty = splittable & ((n0 == 0) | (n1 == 0))
-        if empty.any():
-            _reseed(children, empty, n0 == 0, X, node, mean)
-            continue
-        sse = (
-            total_sq
-            - (
-                np.einsum("ij,ij->i", S0, S0) / np.maximum(n0, 1)
-                + np.einsum("ij,ij->i", S1, S1) / np.maximum(n1, 1)
-            ).sum()
-        )
-        if np.isfinite(sse_prev) and sse_prev - sse <= tol * sse_prev:
-            break
-        sse_prev = sse
-
-    children = children.reshape(2 * K, d).astype(np.float32)
-    w, t = _planes(children, root)
-    plane_sides(Xc, w, t, node, new_bit)
-    move_vectors(bit, new_bit, node, X, n1, S1, Q1)
-
-    def interleave(a, b):
-        return np.stack([a, b], axis=1).reshape((2 * K,) + a.shape[1:])
-
-    return children, bit, (interleave(cnt - n1, n1), interleave(S - S1, S1), interleave(Q - Q1, Q1))
-
-
 def _planes(children: np.ndarray, origin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Decision planes of sibling pairs: ``x`` goes to child ``2i+1`` iff ``x . w > t``.
-
-    ``children`` is (2K, d) with siblings in consecutive rows; ``origin`` (d,) is the centre
-    the encoder subtracts from ``x``. For siblings a, b: ``w = b - a`` and
-    ``t = ((a + b) / 2 - origin) . w``, which is the perpendicular bisector written without the
-    difference of two large squared norms. Computed in float64, returned as float32.
-    """
-    c = children.astype(np.float64) - origin.astype(np.float64)
-    a, b = c[0::2], c[1::2]
-    w = b - a
-    t = np.einsum("ij,ij->i", 0.5 * (a + b), w)
-    return w.astype(np.float32), t.astype(np.float32)
+    """Decision planes of sibling pairs: ``x`` goes to child ``2i+1`` iff
+    ``(x - origin) . w > t`` (:func:`mocapdb.kernels.tsvq_loops.sibling_planes`, the fit's own:
+    the encoder decides with the planes the fit's last pass used). ``children`` is (2K, d)
+    with siblings in consecutive rows; ``origin`` (d,) is the centre the encoder subtracts
+    from ``x``. Returns float32 ``w`` (K, d) and ``t`` (K,)."""
+    K, d = len(children) // 2, children.shape[1]
+    w, t = np.empty((K, d), dtype=np.float32), np.empty(K, dtype=np.float32)
+    sibling_planes(children, np.asarray(origin, dtype=np.float64), w, t)
+    return w, t
 
 
 def _greater_side(xc: np.ndarray, node: np.ndarray, w: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -530,22 +466,6 @@ def _greater_side(xc: np.ndarray, node: np.ndarray, w: np.ndarray, t: np.ndarray
         out,
     )
     return out
-
-
-def _reseed(children, empty, first_empty, X, node, mean) -> None:
-    """Move the empty child of each ``empty`` node onto the node's vector farthest from the
-    node mean (the other child's centroid, as it holds every vector). In place."""
-    rows = np.flatnonzero(empty[node])
-    vectors = X[rows].astype(np.float64)
-    diff = vectors - mean[node[rows]]
-    dist = np.einsum("ij,ij->i", diff, diff)
-    # Per node the farthest first, ties by row order.
-    order = np.lexsort((-dist, node[rows]))
-    nd = node[rows][order]
-    first = order[np.concatenate(([True], nd[1:] != nd[:-1]))]
-    targets = node[rows[first]]
-    side = np.where(first_empty[targets], 0, 1)
-    children[targets, side] = vectors[first]
 
 
 # --- validation -------------------------------------------------------------------------
