@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import os
+import signal
 import sys
 from pathlib import Path
 
@@ -17,6 +18,15 @@ sys.path.insert(0, str(Path(__file__).parent))  # tests/factories.py
 
 def pytest_report_header(config):
     return f"real data: {DATA} ({'present' if DATA.is_dir() else 'MISSING'})"
+
+
+@pytest.fixture
+def sigint_raises():
+    """SIGINT raises KeyboardInterrupt in this process during the test, as it does in a
+    terminal: a runner that starts the suite in the background leaves it ignored."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
 
 
 @pytest.fixture

@@ -17,6 +17,14 @@ from collections.abc import Callable
 from pathlib import Path
 
 
+def sigint_default() -> None:
+    """``preexec_fn`` of a child that must take Ctrl-C as a terminal gives it. A runner that
+    starts the suite in the background (a shell without job control) leaves SIGINT ignored,
+    children inherit that, and Python then installs no KeyboardInterrupt handler: a test of
+    what Ctrl-C does would see a process that never noticed it."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def kill_when(
     cmd: list[str],
     ready: Callable[[list[str]], bool],
@@ -27,7 +35,13 @@ def kill_when(
 ) -> tuple[bool, list[str]]:
     """Run ``cmd``; once ``ready(stderr lines so far)`` is true, sleep a random 0..``extra_s``
     seconds and SIGKILL it. Returns (whether it was killed before it ended, stderr lines)."""
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        cmd,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=sigint_default,
+    )
     lines: list[str] = []
     reader = threading.Thread(target=lambda: lines.extend(proc.stderr), daemon=True)
     reader.start()

@@ -12,6 +12,7 @@ import duckdb
 import pytest
 from click.testing import CliRunner
 from factories import SMALL_BONES, SkeletonSpec, write, write_clip
+from processes import sigint_default
 
 import mocapdb
 from mocapdb.cli import main
@@ -366,6 +367,7 @@ def test_ctrl_c_while_duckdb_runs_a_statement_is_aborted_not_a_traceback(tmp_pat
         capture_output=True,
         text=True,
         timeout=120,
+        preexec_fn=sigint_default,
     )
     assert (done.returncode, done.stderr.split()) == (1, ["Aborted!"]), done.stderr
 
@@ -406,6 +408,7 @@ def test_ctrl_c_while_the_commands_load_is_aborted_not_a_traceback(tmp_path):
         capture_output=True,
         text=True,
         timeout=120,
+        preexec_fn=sigint_default,
     )
     assert (done.returncode, done.stderr.split()) == (1, ["Aborted!"]), done.stderr
 

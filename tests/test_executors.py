@@ -154,7 +154,7 @@ def test_the_cli_at_a_server_that_is_not_a_scheduler_ends_with_one_error_line(se
     assert sorted(p.name for p in tmp_path.iterdir()) == ["src"]  # no database made
 
 
-def test_a_ctrl_c_while_a_cluster_starts_or_closes_is_raised_once_it_has():
+def test_a_ctrl_c_while_a_cluster_starts_or_closes_is_raised_once_it_has(sigint_raises):
     """A LocalCluster whose start or close Ctrl-C cut short was left half done: Dask's exit
     hook closed it again, 10 s later, with an AssertionError traceback. So the first SIGINT
     waits for the end of the block; a second one is raised at once (a hang can be left)."""

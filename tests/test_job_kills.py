@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 from linked_corpus import LABELLED, job_command, linked_corpus
-from processes import kill_when, line_starting, rows_at_least, worker_pids
+from processes import kill_when, line_starting, rows_at_least, sigint_default, worker_pids
 
 import mocapdb
 
@@ -187,6 +187,7 @@ def _ingest_in_its_own_group(data_dir, db, options, stderr):
         stderr=stderr,
         text=True,
         start_new_session=True,
+        preexec_fn=sigint_default,  # as a terminal's foreground job takes Ctrl-C
     )
 
 
