@@ -302,3 +302,34 @@ def test_gone_folders_goes_with_missing(job):
     _, db = job
     r = cli("remove", "02_01", "--gone-folders", "--db", db)
     assert r.exit_code == 2 and "--gone-folders goes with --missing" in r.stderr
+
+
+def test_a_model_still_reads_its_rig_once_its_training_clips_are_removed(job):
+    # The rigs a per-bone model reads are stored with it (models.pose_layouts): taking out
+    # every clip it was trained on must not leave it unable to label a new take of that rig.
+    root, db = job
+    r = cli("remove", *CLIPS, "--db", db)
+    assert r.exit_code == 0 and r.output.splitlines()[-1] == "removed 13 clips", r.output
+    write_clip(root / "new", "02_77", n_frames=60, seed=77)  # the same rig (its own ASF)
+    r = cli("ingest", root / "new", "--db", db)
+    assert r.exit_code == 0, r.output
+    r = cli("label", "--db", db, "--model", "m")
+    assert r.exit_code == 0, r.output
+    assert "skipped" not in r.output, r.output
+    con = duckdb.connect(str(db), read_only=True)
+    try:
+        rows = con.execute("SELECT clip_id FROM predictions WHERE model = 'm'").fetchall()
+        layouts = con.execute("SELECT pose_layouts FROM models WHERE model = 'm'").fetchone()[0]
+    finally:
+        con.close()
+    assert rows == [("02_77",)] and len(layouts) == 1
+
+
+def test_a_model_row_without_stored_layouts_reads_its_stored_training_clips(job):
+    # Databases from before the column: NULL, and the training clips still stored decide.
+    _, db = job
+    con = duckdb.connect(str(db))
+    con.execute("UPDATE models SET pose_layouts = NULL")
+    con.close()
+    r = cli("label", "--db", db, "--model", "m")
+    assert r.exit_code == 0 and "skipped" not in r.output, r.output

@@ -158,6 +158,7 @@ def fit_codebooks(
         "subsample": params.subsample,
         "random_state": params.random_state,
         "clips": list(clip_ids),
+        "pose_layouts": layouts_of(corpus, clip_ids),
         "clips_query": clips_query,
         "n_frames": int(X.shape[0]),
         "fit_seconds": time.perf_counter() - t0,
@@ -194,6 +195,14 @@ def store_codebooks(corpus: Corpus, row: dict, trees: dict[str, TSVQTree]) -> No
     with corpus.transaction():
         write_codebooks(corpus, row, trees)
     invalidate(row["codebook_id"])
+
+
+def layouts_of(corpus: Corpus, clip_ids, layout: dict | None = None) -> list[str]:
+    """The pose layouts (``clip_layouts`` keys) of the skeletons of ``clip_ids``, sorted:
+    what a per-bone model or codebook fitted on them reads (stored with it as
+    ``pose_layouts``)."""
+    layout = dict(corpus.q.job.clip_layouts()) if layout is None else layout
+    return sorted({layout[c] for c in clip_ids if c in layout})
 
 
 def write_codebooks(corpus: Corpus, row: dict, trees: dict[str, TSVQTree]) -> None:

@@ -93,7 +93,7 @@ def encode_clips(
         clip_ids = [c for c in clip_ids if c not in done]
     # Clips of a rig the codebook cannot read are left out, named, instead of failing all.
     reps = [cb["representation"]]
-    skipped = unreadable_clips(corpus, reps, cb["clips"], clip_ids)
+    skipped = unreadable_clips(corpus, reps, cb["clips"], clip_ids, cb.get("pose_layouts"))
     unread = set(skipped)
     clip_ids = [c for c in clip_ids if c not in unread]
     report = EncodeReport(

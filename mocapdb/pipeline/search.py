@@ -39,10 +39,10 @@ from mocapdb.kernels.subclip import SubclipIndex, query_from_frames
 from mocapdb.kernels.tsvq import encode_greedy
 from mocapdb.models.registry import method as method_of
 from mocapdb.pipeline.clip_store import bvh_dof_layout, layout_key
-from mocapdb.pipeline.codebooks import codebook_set, load_tree, part_columns
+from mocapdb.pipeline.codebooks import codebook_set, layouts_of, load_tree, part_columns
 from mocapdb.pipeline.dataset import frames_dataset
 from mocapdb.pipeline.rigs import rig_of_skeleton, with_rig
-from mocapdb.pipeline.train import base_of, layouts_of, load_model, model_row
+from mocapdb.pipeline.train import base_of, load_model, model_row
 
 DEFAULT_LEVEL = 12
 MEASURES = ("srp", "mlm")
@@ -95,14 +95,16 @@ def _read_bvh_query(path: Path) -> QueryFile:
 
 
 def _refuse_other_rig(
-    corpus: Corpus, query, query_file: QueryFile, representations, training_clips, what: str
+    corpus: Corpus, query, query_file: QueryFile, representations, trained, what: str
 ):
     """A per-bone model or codebook reads only the skeletons it was trained on: a file of
     another rig would be ranked by numbers that mean nothing (as the job skips such clips;
-    the same rule as train.unreadable_clips, for a file that is not stored)."""
+    the same rule as train.unreadable_clips, for a file that is not stored). ``trained``:
+    its (training clips, stored pose layouts or None)."""
     if base_of(representations) == "portable":
         return
-    if query_file.layout_key not in layouts_of(corpus, training_clips):
+    clips, stored_layouts = trained
+    if query_file.layout_key not in {*layouts_of(corpus, clips), *(stored_layouts or ())}:
         raise ModelError(
             f"{query}: {what} was trained on other skeletons than this file's: its per-bone "
             "features cannot read it (a model trained with --representation portable, and "
@@ -133,8 +135,9 @@ def string_of_file(corpus: Corpus, codebook_id: str, level: int, amc_path, asf_p
     """The motion string of an AMC file outside the corpus, with a stored codebook."""
     query = read_query_file(amc_path, asf_path)
     cb = codebook_set(corpus, codebook_id)
+    trained = cb["clips"], cb.get("pose_layouts")
     reps = [cb["representation"]]
-    _refuse_other_rig(corpus, amc_path, query, reps, cb["clips"], f"codebook {codebook_id!r}")
+    _refuse_other_rig(corpus, amc_path, query, reps, trained, f"codebook {codebook_id!r}")
     tree = load_tree(corpus, codebook_id, "full")
     try:
         rep = Representation.parse(cb["representation"])
@@ -326,7 +329,7 @@ def similar_by_model(corpus: Corpus, model: str, query, *, k: int = 10, asf=None
         raise e
     elif is_file_query(query):
         qf = read_query_file(query, asf)
-        reps, trained = row["representations"], row["training_clips"]
+        reps, trained = row["representations"], (row["training_clips"], row.get("pose_layouts"))
         _refuse_other_rig(corpus, query, qf, reps, trained, f"model {model!r}")
         one = frames_dataset([qf.values], qf.layout, row["representations"], ["query"])
         _, est = load_model(corpus, model)

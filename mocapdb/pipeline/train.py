@@ -26,6 +26,7 @@ from mocapdb.models.registry import method as method_of
 from mocapdb.pipeline.codebooks import (
     check_name,
     codebook_owner,
+    layouts_of,
     parse_representation,
     write_codebooks,
 )
@@ -158,7 +159,10 @@ def store_model(corpus: Corpus, model: str, task: FitTask, fitted: Fitted) -> Tr
     """Store a fitted model: its artefact file, then its codebook sets and its ``models`` row
     in one transaction (replacing an older model, whose file is then removed)."""
     kind, est = method_of(task.method), fitted.estimator
+    layouts = layouts_of(corpus, task.data.clip_ids)  # read before anything is written
     sets = _encoder_sets(model, kind, est, task, fitted)
+    for row, _ in sets:
+        row["pose_layouts"] = layouts
     codebook_ids = [row["codebook_id"] for row, _ in sets]
     # Checked again on the names the fit gave, where they are written.
     check_codebooks_free(corpus, model, codebook_ids)
@@ -178,6 +182,7 @@ def store_model(corpus: Corpus, model: str, task: FitTask, fitted: Fitted) -> Tr
                 "codebook_ids": codebook_ids,
                 "classes": [str(c) for c in est.classes_],
                 "training_clips": list(task.data.clip_ids),
+                "pose_layouts": layouts,
                 "params": json.dumps(params),
                 "artifact_file": file_name,
                 "artifact_sha256": sha,
@@ -289,15 +294,21 @@ def clips_of_other_rigs(corpus: Corpus, model: str, clip_ids=None) -> list[str]:
     """Clips (of ``clip_ids``, default every clip) the model cannot read, sorted (see
     :func:`unreadable_clips`)."""
     row = model_row(corpus, model)
-    return unreadable_clips(corpus, row["representations"], row["training_clips"], clip_ids)
+    return unreadable_clips(
+        corpus, row["representations"], row["training_clips"], clip_ids, row.get("pose_layouts")
+    )
 
 
-def unreadable_clips(corpus: Corpus, representations, training_clips, clip_ids=None) -> list[str]:
+def unreadable_clips(
+    corpus: Corpus, representations, training_clips, clip_ids=None, pose_layouts=None
+) -> list[str]:
     """Clips (of ``clip_ids``, default every clip) that a model or codebook of these
     ``representations``, fitted on ``training_clips``, cannot read, sorted. Per-bone
     features mean nothing to a model trained on other bones: clips whose pose layout none
-    of the training clips has (a BVH rig beside AMC training clips). The portable features
-    read any rig that has every canonical joint: clips of other rigs (a two-joint BVH)."""
+    of the training clips has (a BVH rig beside AMC training clips); ``pose_layouts``, the
+    layouts stored with it, count whether or not those clips are still stored. The portable
+    features read any rig that has every canonical joint: clips of other rigs (a two-joint
+    BVH)."""
     layout = dict(corpus.q.job.clip_layouts())
     wanted = [c for c in (layout if clip_ids is None else clip_ids) if c in layout]
     if base_of(representations) == "portable":
@@ -305,7 +316,7 @@ def unreadable_clips(corpus: Corpus, representations, training_clips, clip_ids=N
         layouts = Layouts(corpus)
         posable = {s: _posable(layouts[s]) for s in set(subjects.values())}
         return sorted({c for c in wanted if not posable[subjects[c]]})
-    trained = layouts_of(corpus, training_clips, layout)
+    trained = {*layouts_of(corpus, training_clips, layout), *(pose_layouts or ())}
     return sorted({c for c in wanted if layout[c] not in trained})
 
 
@@ -327,12 +338,6 @@ def why_unreadable(representations) -> str:
         "they are of skeletons the model was not trained on, which its per-bone features "
         "cannot read (a model trained with --representation portable reads any rig)"
     )
-
-
-def layouts_of(corpus: Corpus, clip_ids, layout: dict | None = None) -> set[str]:
-    """The pose layouts (``clip_layouts`` keys) of the skeletons of ``clip_ids``."""
-    layout = dict(corpus.q.job.clip_layouts()) if layout is None else layout
-    return {layout[c] for c in clip_ids if c in layout}
 
 
 def model_row(corpus: Corpus, model: str) -> dict:
