@@ -64,3 +64,9 @@ SELECT EXISTS (
         WHERE codebook_id = $codebook_id AND level = $level AND part = 'full')
        <> (SELECT coalesce(max(len(texts)), 0) FROM subclip_index
            WHERE codebook_id = $codebook_id AND level = $level AND name = 'clip_ids');
+
+-- name: not_stored -> column
+-- Those of the clip ids $ids that are no longer clips of the corpus (a sub-clip index read
+-- by a reader after `mocapdb remove`, before a writer rebuilt it, still holds them).
+SELECT id FROM (SELECT unnest($ids::VARCHAR[]) AS id) WHERE id NOT IN (SELECT clip_id FROM clips)
+ORDER BY 1;

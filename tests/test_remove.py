@@ -333,3 +333,25 @@ def test_a_model_row_without_stored_layouts_reads_its_stored_training_clips(job)
     con.close()
     r = cli("label", "--db", db, "--model", "m")
     assert r.exit_code == 0 and "skipped" not in r.output, r.output
+
+
+def test_a_reader_of_an_index_built_before_a_removal_finds_no_removed_clip(job):
+    # The viewer reads the stored sub-clip index (read-only, no rebuild): the ranges of a
+    # clip removed since it was built are left out, and the next ones take their places.
+    from mocapdb.pipeline.search import find_subclips
+
+    _, db = job
+    with mocapdb.connect(db, read_only=True) as corpus:
+        before = find_subclips(corpus, "02_01", limit=5, min_length=1)
+    assert len(before) == 5, before
+    gone = sorted({h.clip_id for h in before[:2]})
+    r = cli("remove", *gone, "--db", db)
+    assert r.exit_code == 0, r.output
+    with mocapdb.connect(db, read_only=True) as corpus:
+        after = find_subclips(corpus, "02_01", limit=5, min_length=1)
+        everything = find_subclips(corpus, "02_01", limit=None, min_length=1)
+    assert not {h.clip_id for h in after + everything} & set(gone)
+    assert after == everything[:5] and len(after) == 5
+    # The hits that stayed keep their order (the index itself is the one stored before).
+    kept = [h for h in before if h.clip_id not in gone]
+    assert after[: len(kept)] == kept

@@ -423,10 +423,22 @@ def find_subclips(
         sym, exclude = string_of_file(corpus, codebook_id, level, query, asf), None
     else:
         raise _not_found(query)
+    # A reader may hold an index built before clips were removed (a writer rebuilds it):
+    # their ranges are not answers. Such an index is searched whole, then they are left
+    # out (a removed clip can hold any number of the best ranges). Looked up only for a
+    # stale index: 0.2 s for 100,000 ids, where the staleness test is one count.
+    gone = set()
+    if corpus.q.retrieval.subclip_index_stale(codebook_id=codebook_id, level=level):
+        gone = set(corpus.q.retrieval.not_stored(ids=[str(c) for c in index.clip_ids]))
     hits = index.search(
-        np.asarray(sym, np.int64), min_length=min_length, exclude_clip=exclude, limit=limit
+        np.asarray(sym, np.int64),
+        min_length=min_length,
+        exclude_clip=exclude,
+        limit=None if gone else limit,
     )
-    return [
+    found = [
         SubclipHit(str(h.clip_id), int(h.first_frame), int(h.last_frame), int(h.length))
         for h in hits
+        if str(h.clip_id) not in gone
     ]
+    return found if limit is None else found[:limit]
