@@ -122,6 +122,52 @@ def test_a_server_that_is_not_a_scheduler_is_one_clear_error_in_time(answer):
     assert address in str(error) and "not a Dask scheduler" in str(error)
 
 
+def test_a_port_where_nothing_listens_is_one_clear_error_in_seconds():
+    """distributed retries a refused connection until its whole timeout (20 s by default):
+    a mistyped port or a scheduler not started kept the command waiting that long."""
+    pytest.importorskip("distributed")
+    import socket
+
+    from mocapdb.pipeline.dask_client import REFUSED_GRACE_S
+
+    with socket.socket() as s:  # a port that was free a moment ago: nothing listens now
+        s.bind(("127.0.0.1", 0))
+        address = f"tcp://127.0.0.1:{s.getsockname()[1]}"
+    t = time.monotonic()
+    error = error_entering(ExecutorSpec("dask", scheduler=address), REFUSED_GRACE_S + 10)
+    assert time.monotonic() - t < REFUSED_GRACE_S + 10
+    assert isinstance(error, MocapdbError), repr(error)
+    assert str(error).startswith(f"cannot reach the Dask scheduler {address}: connection refused")
+
+
+def test_a_scheduler_started_just_after_the_command_is_still_reached():
+    """The refusal grace is for a scheduler still starting: one that listens within it is
+    used (the command does not fail on the first refused connection)."""
+    pytest.importorskip("distributed")
+    import socket
+
+    from mocapdb.pipeline.dask_client import _refused
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    listener = socket.socket()
+
+    def listen_soon():
+        time.sleep(0.8)
+        listener.bind(("127.0.0.1", port))
+        listener.listen()
+
+    thread = threading.Thread(target=listen_soon)
+    thread.start()
+    try:
+        assert _refused(f"tcp://127.0.0.1:{port}", 3.0) is False
+    finally:
+        thread.join()
+        listener.close()
+    assert _refused(f"tcp://127.0.0.1:{port}", 0.5) is True  # closed again: refused
+
+
 @pytest.mark.parametrize(
     "server",
     [

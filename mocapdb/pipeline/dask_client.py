@@ -10,7 +10,9 @@ from __future__ import annotations
 import asyncio
 import logging
 import signal
+import socket
 import threading
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from multiprocessing import resource_tracker
@@ -22,6 +24,10 @@ _MASKS = hasattr(signal, "pthread_sigmask")  # not on Windows
 # Past the connect deadline, for the check as a whole: a refused or unroutable address then
 # fails on connect's own deadline first, as "cannot reach", not as "did not answer".
 ANSWER_GRACE_S = 2.0
+# How long a TCP port may refuse connections before the check says nothing listens there:
+# distributed's connect retries a refusal until its whole timeout (20 s by default), which
+# suits a scheduler being started, so a starting one still gets this long.
+REFUSED_GRACE_S = 3.0
 
 
 def check_reachable(spec) -> None:
@@ -191,6 +197,12 @@ def check_scheduler(address: str, timeout_s: float) -> None:
     loop (a notebook) too, and leaves nothing running after an error.
     """
     _check_address(address)
+    if _refused(address, min(REFUSED_GRACE_S, timeout_s)):
+        raise MocapdbError(
+            f"cannot reach the Dask scheduler {address}: connection refused for "
+            f"{min(REFUSED_GRACE_S, timeout_s):g} s (nothing listens there: is the scheduler "
+            "running, and is this its port?)"
+        )
     outcome: dict = {}
 
     def run():
@@ -207,6 +219,28 @@ def check_scheduler(address: str, timeout_s: float) -> None:
     # that a deadline cannot cancel (the daemon thread then does not keep the process).
     thread.join(timeout_s + 2 * ANSWER_GRACE_S)
     _raise_unless_scheduler(address, timeout_s, outcome)
+
+
+def _refused(address: str, grace_s: float) -> bool:
+    """Whether every TCP connection to ``address`` is refused for ``grace_s`` seconds (False
+    at once when one is accepted, times out or fails otherwise, or the address is not
+    tcp://: the check's own connect then decides)."""
+    from distributed.comm import get_address_host_port, parse_address
+
+    if parse_address(address)[0] != "tcp":
+        return False
+    host, port = get_address_host_port(address)
+    deadline = time.monotonic() + grace_s
+    while True:
+        try:
+            socket.create_connection((host, port), timeout=max(grace_s, 0.1)).close()
+            return False
+        except ConnectionRefusedError:
+            if time.monotonic() >= deadline:
+                return True
+            time.sleep(0.2)
+        except OSError:  # unroutable, unknown host, timed out: not a plain refusal
+            return False
 
 
 def _check_address(address: str) -> None:
