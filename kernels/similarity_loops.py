@@ -51,37 +51,44 @@ def query_rows(
     orig = np.empty(n_ranks, dtype=np.int32)  # swept position -> rank (for lcp, lcpf)
     at = np.empty(n_ranks, dtype=np.int32)  # swept position -> rank after the moves
     above = np.empty(n_ranks, dtype=np.int32)
+    # Marks of the current query's ranks and symbols, cleared after each query. No sort:
+    # sweeping the marked symbols' buckets in order meets the query's suffixes in rank
+    # order (and argsort / unique would triple the kernel's compile time).
+    is_query = np.zeros(n_ranks, dtype=np.bool_)
+    used = np.zeros(bucket.size - 1, dtype=np.bool_)
     for i in range(queries.size):
         q = queries[i]
         f = lengths[q]
         if f == 0:
             continue  # an empty string matches nothing, itself included
         start = starts[q]
-        q_ranks = isa[start : start + f].astype(np.int64)
-        order = np.argsort(q_ranks)
-        q_ranks = q_ranks[order]
-        q_sym = text[start : start + f][order]
+        for s in range(f):
+            is_query[isa[start + s]] = True
+            used[text[start + s]] = True
+        # The ranks swept: the buckets of the query's symbols, in rank order, and where
+        # the query's own suffixes are among them.
+        q_ranks = np.empty(f, dtype=np.int64)
+        q_pos = np.empty(f, dtype=np.int64)
+        size, n_found = 0, 0
+        for sym in range(used.size):
+            if not used[sym]:
+                continue
+            for r in range(bucket[sym], bucket[sym + 1]):
+                orig[size] = r
+                at[size] = r
+                if is_query[r]:
+                    q_ranks[n_found] = r
+                    q_pos[n_found] = size
+                    n_found += 1
+                size += 1
+        for s in range(f):
+            is_query[isa[start + s]] = False
+            used[text[start + s]] = False
         q_bwt = np.empty(f, dtype=np.int64)
         tie_lo = np.empty(f, dtype=np.int64)
         for s in range(f):
             q_bwt[s] = bwt[q_ranks[s]]
             tie_lo[s] = tie[q_ranks[s]]
-        # The ranks swept: the buckets of the query's symbols, in rank order.
-        symbols = np.unique(q_sym)
-        size = 0
-        for sym in symbols:
-            for r in range(bucket[sym], bucket[sym + 1]):
-                orig[size] = r
-                at[size] = r
-                size += 1
-        # Position of each query suffix among the swept ranks.
-        q_pos = np.empty(f, dtype=np.int64)
-        j, offset = 0, 0
-        for s in range(f):
-            while symbols[j] != q_sym[s]:
-                offset += bucket[symbols[j] + 1] - bucket[symbols[j]]
-                j += 1
-            q_pos[s] = offset + q_ranks[s] - bucket[symbols[j]]
         # In the pair's own array the query's copy of a common tail comes first: move it to
         # the front of its tie group (the LCPs stay: within and around a group they are
         # equal; owner, bwt, prev and next move with the rank).

@@ -19,8 +19,10 @@ compiled with ``reassoc`` and ``contract`` only: the sum may be vectorized and f
 NaN and inf keep their IEEE meaning, which the encoder's finiteness check reads.
 
 Compiled on first use and cached beside this file (numba's ``cache=True``; a read-only
-install falls back to the user's cache folder): about 3 s once per install, 10-30 ms per
-process after. ``nogil``: DuckDB's threads run the encoding UDF side by side.
+install falls back to the user's cache folder): once per install, about 4 s for the fit's
+kernels and 0.7 s for the descent (1.4 s for the similarity sweep, 0.2 s for the vote
+tally), 10-30 ms per process after. ``nogil``: DuckDB's threads run the encoding UDF side
+by side.
 """
 
 from __future__ import annotations
@@ -230,7 +232,10 @@ def grow_level(X, Xc, node, parent, cnt, S, Q, origin, signs, n_iter, tol):
     Q1 = np.zeros((K, d))
     w = np.empty((K, d), dtype=np.float32)
     t = np.empty(K, dtype=np.float32)
-    total_sq = Q.sum()
+    total_sq = 0.0
+    for k in range(K):
+        for j in range(d):
+            total_sq += Q[k, j]
     sse_prev = np.inf
     for it in range(n_iter):
         sibling_planes(children, origin, w, t)
@@ -240,6 +245,7 @@ def grow_level(X, Xc, node, parent, cnt, S, Q, origin, signs, n_iter, tol):
             break
         n0 = cnt - n1
         empty = np.zeros(K, dtype=np.bool_)
+        any_empty = False
         explained = 0.0
         for k in range(K):
             for side in range(2):
@@ -249,13 +255,14 @@ def grow_level(X, Xc, node, parent, cnt, S, Q, origin, signs, n_iter, tol):
                         sums = S[k, j] - S1[k, j] if side == 0 else S1[k, j]
                         children[2 * k + side, j] = sums / m
             empty[k] = splittable[k] and (n0[k] == 0 or n1[k] == 0)
+            any_empty |= empty[k]
             sq0, sq1 = 0.0, 0.0
             for j in range(d):
                 s0 = S[k, j] - S1[k, j]
                 sq0 += s0 * s0
                 sq1 += S1[k, j] * S1[k, j]
             explained += sq0 / max(n0[k], 1) + sq1 / max(n1[k], 1)
-        if empty.any():
+        if any_empty:
             _reseed(children, empty, n0, X, node, mean)
             continue
         sse = total_sq - explained
@@ -263,7 +270,10 @@ def grow_level(X, Xc, node, parent, cnt, S, Q, origin, signs, n_iter, tol):
             break
         sse_prev = sse
 
-    out = children.astype(np.float32)
+    out = np.empty((2 * K, d), dtype=np.float32)
+    for c in range(2 * K):
+        for j in range(d):
+            out[c, j] = np.float32(children[c, j])
     sibling_planes(out, origin, w, t)
     plane_sides(Xc, w, t, node, new_bit)
     move_vectors(bit, new_bit, node, X, n1, S1, Q1)
