@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mocapdb.kernels.tsvq_loops import sibling_planes
+from mocapdb.kernels.tsvq_loops import sibling_planes_of
 
 __all__ = [
     "centred_range_counts",
@@ -64,15 +64,9 @@ def tree_planes(centroids, level: int) -> tuple[np.ndarray, np.ndarray, np.ndarr
     # The encoder's own planes (the fit's sibling_planes): float64 relative to the root, then
     # float32 as the encoder keeps them.
     origin = np.asarray(centroids[0][0], dtype=np.float64)
-    ws, ts = [], []
-    for lvl in range(1, level + 1):
-        ch = np.ascontiguousarray(centroids[lvl])
-        w, t = np.empty((len(ch) // 2, ch.shape[1]), np.float32), np.empty(len(ch) // 2, np.float32)
-        sibling_planes(ch, origin, w, t)
-        ws.append(w)
-        ts.append(t)
-    W = np.ascontiguousarray(np.vstack(ws).T)
-    return origin.astype(np.float32), W, np.concatenate(ts)
+    planes = [sibling_planes_of(centroids[lvl], origin) for lvl in range(1, level + 1)]
+    W = np.ascontiguousarray(np.vstack([w for w, _ in planes]).T)
+    return origin.astype(np.float32), W, np.concatenate([t for _, t in planes])
 
 
 def project(X: np.ndarray, origin: np.ndarray, W: np.ndarray, dtype=np.float32) -> np.ndarray:

@@ -1,7 +1,8 @@
 """The per-query sweep of the batched suffix-array similarity, compiled (numba).
 
-:func:`query_rows` is, for each query string, one pass up and one pass down the ranks of the
-generalized suffix array that start with one of the query's symbols
+:func:`query_rows` is, for each query string, one pass that gathers the ranks of the
+generalized suffix array that start with one of the query's symbols (meeting the query's own
+suffixes in rank order), then one pass up and one pass down them
 (:func:`mocapdb.kernels.similarity.similarity_matrix` explains why those ranks, and the
 tie-group move, give every pair's own array). The numpy form of the same sweep took about
 25 whole-array passes and some 60 calls a query: on motion strings of a few dozen symbols,

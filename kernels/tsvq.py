@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mocapdb.kernels.tsvq_loops import descend, grow_level, plane_sides, sibling_planes
+from mocapdb.kernels.tsvq_loops import descend, grow_level, plane_sides, sibling_planes_of
 
 __all__ = [
     "TSVQTree",
@@ -133,7 +133,7 @@ class TSVQTree:
             cents.append(c)
             cnts.append(k)
         origin = cents[0][0]
-        planes = tuple(_planes(cents[n + 1], origin) for n in range(depth))
+        planes = tuple(sibling_planes_of(cents[n + 1], origin) for n in range(depth))
         object.__setattr__(self, "centroids", tuple(cents))
         object.__setattr__(self, "counts", tuple(cnts))
         object.__setattr__(self, "depth", depth)
@@ -439,18 +439,6 @@ def quantization_error(tree: TSVQTree, X, codes, level: int | None = None) -> fl
 
 
 # --- kernels ----------------------------------------------------------------------------
-
-
-def _planes(children: np.ndarray, origin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Decision planes of sibling pairs: ``x`` goes to child ``2i+1`` iff
-    ``(x - origin) . w > t`` (:func:`mocapdb.kernels.tsvq_loops.sibling_planes`, the fit's own:
-    the encoder decides with the planes the fit's last pass used). ``children`` is (2K, d)
-    with siblings in consecutive rows; ``origin`` (d,) is the centre the encoder subtracts
-    from ``x``. Returns float32 ``w`` (K, d) and ``t`` (K,)."""
-    K, d = len(children) // 2, children.shape[1]
-    w, t = np.empty((K, d), dtype=np.float32), np.empty(K, dtype=np.float32)
-    sibling_planes(children, np.asarray(origin, dtype=np.float64), w, t)
-    return w, t
 
 
 def _greater_side(xc: np.ndarray, node: np.ndarray, w: np.ndarray, t: np.ndarray) -> np.ndarray:

@@ -37,6 +37,7 @@ __all__ = [
     "node_spread",
     "plane_sides",
     "sibling_planes",
+    "sibling_planes_of",
 ]
 
 # The dot product may be reassociated (vectorized) and fused; no flag that assumes finite
@@ -166,6 +167,17 @@ def sibling_planes(children, origin, w, t):
             w[i, j] = np.float32(wj)
             s += (0.5 * (a + b)) * wj
         t[i] = np.float32(s)
+
+
+def sibling_planes_of(children, origin) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`sibling_planes` into new arrays: ``w`` (K, d) and ``t`` (K,) float32 of the
+    sibling pairs of ``children`` (2K, d) relative to ``origin`` (d,); the planes the fit's
+    last pass used, for the encoder (``TSVQTree``) and ``range_codes``."""
+    children = np.ascontiguousarray(children)
+    K, d = len(children) // 2, children.shape[1]
+    w, t = np.empty((K, d), dtype=np.float32), np.empty(K, dtype=np.float32)
+    sibling_planes(children, np.asarray(origin, dtype=np.float64), w, t)
+    return w, t
 
 
 @numba.njit(**_JIT)

@@ -244,18 +244,26 @@ def ovo_votes(svc: SVC, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     confidence : ndarray of float64, shape (n, n_classes)
         Sum of the decision values of each class's binary SVMs, signed towards the class.
     """
-    n_classes = len(svc.classes_)
+    votes, conf, _ = _tally(svc, K, margins=False)
+    return votes, conf
+
+
+def _tally(svc: SVC, K: np.ndarray, *, margins: bool):
+    """(votes, conf, weakest wins or None) of ``svc``'s decision values on ``K``
+    (kernels/ovo_loops.py). A NaN decision is a vote for the pair's second class without
+    ``margins`` (ovo_votes' ``not d > 0``), for neither with them (``d <= 0``)."""
+    k = len(svc.classes_)
     dec = np.asarray(svc.decision_function(K), dtype=np.float64)
     n = len(dec)
-    if n_classes == 2:
+    if k == 2:
         # scikit-learn flips the sign for two classes: positive means classes_[1].
         dec = -dec.reshape(n, 1)
-    votes = np.zeros((n, n_classes))
-    conf = np.zeros((n, n_classes))
+    votes, conf = np.zeros((n, k)), np.zeros((n, k))
+    weakest = np.full((n, k), np.inf) if margins else _NO_MARGINS  # smallest win over any j
     # libsvm's one-against-one convention: a positive value is a vote for the pair's first
-    # class (compiled: kernels/ovo_loops.py).
-    tally(np.ascontiguousarray(dec), votes, conf, _NO_MARGINS, True)
-    return votes, conf
+    # class.
+    tally(np.ascontiguousarray(dec), votes, conf, weakest, not margins)
+    return votes, conf, weakest if margins else None
 
 
 def break_ties(votes: np.ndarray, conf: np.ndarray) -> np.ndarray:
@@ -274,15 +282,7 @@ def class_margins(svc: SVC, K: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.n
     one. The prediction is :func:`ovo_votes` with :func:`break_ties`, from the same decision
     values (one kernel evaluation for both).
     """
-    k = len(svc.classes_)
-    dec = np.asarray(svc.decision_function(K), dtype=np.float64)
-    n = len(dec)
-    if k == 2:
-        dec = -dec.reshape(n, 1)
-    weakest = np.full((n, k), np.inf)  # the smallest margin of i over any j
-    votes = np.zeros((n, k))
-    conf = np.zeros((n, k))
-    tally(np.ascontiguousarray(dec), votes, conf, weakest, False)
+    votes, conf, weakest = _tally(svc, K, margins=True)
     return np.argmax(break_ties(votes, conf), axis=1), weakest, votes
 
 
