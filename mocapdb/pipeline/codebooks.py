@@ -205,6 +205,13 @@ def layouts_of(corpus: Corpus, clip_ids, layout: dict | None = None) -> list[str
     return sorted({layout[c] for c in clip_ids if c in layout})
 
 
+def trained_layouts(corpus: Corpus, clip_ids, pose_layouts, layout: dict | None = None) -> set:
+    """The pose layouts a per-bone model or codebook fitted on ``clip_ids`` reads: those of
+    its training clips still stored, and the ``pose_layouts`` stored with it (None in a row
+    from before that column), which count once those clips are removed."""
+    return {*layouts_of(corpus, clip_ids, layout), *(pose_layouts or ())}
+
+
 def write_codebooks(corpus: Corpus, row: dict, trees: dict[str, TSVQTree]) -> None:
     """:func:`store_codebooks` inside the caller's transaction (a model stores its sets and
     its row in one); the caller invalidates the cached trees once it has committed."""

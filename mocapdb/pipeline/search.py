@@ -39,7 +39,7 @@ from mocapdb.kernels.subclip import SubclipIndex, query_from_frames
 from mocapdb.kernels.tsvq import encode_greedy
 from mocapdb.models.registry import method as method_of
 from mocapdb.pipeline.clip_store import bvh_dof_layout, layout_key
-from mocapdb.pipeline.codebooks import codebook_set, layouts_of, load_tree, part_columns
+from mocapdb.pipeline.codebooks import codebook_set, load_tree, part_columns, trained_layouts
 from mocapdb.pipeline.dataset import frames_dataset
 from mocapdb.pipeline.rigs import rig_of_skeleton, with_rig
 from mocapdb.pipeline.train import base_of, load_model, model_row
@@ -103,8 +103,7 @@ def _refuse_other_rig(
     its (training clips, stored pose layouts or None)."""
     if base_of(representations) == "portable":
         return
-    clips, stored_layouts = trained
-    if query_file.layout_key not in {*layouts_of(corpus, clips), *(stored_layouts or ())}:
+    if query_file.layout_key not in trained_layouts(corpus, *trained):
         raise ModelError(
             f"{query}: {what} was trained on other skeletons than this file's: its per-bone "
             "features cannot read it (a model trained with --representation portable, and "

@@ -28,6 +28,7 @@ from mocapdb.pipeline.codebooks import (
     codebook_owner,
     layouts_of,
     parse_representation,
+    trained_layouts,
     write_codebooks,
 )
 from mocapdb.pipeline.dataset import DatasetFiles, dataset_files, labelled_clips
@@ -306,7 +307,8 @@ def unreadable_clips(
     ``representations``, fitted on ``training_clips``, cannot read, sorted. Per-bone
     features mean nothing to a model trained on other bones: clips whose pose layout none
     of the training clips has (a BVH rig beside AMC training clips); ``pose_layouts``, the
-    layouts stored with it, count whether or not those clips are still stored. The portable
+    layouts stored with it, count whether or not those clips are still stored
+    (:func:`~mocapdb.pipeline.codebooks.trained_layouts`). The portable
     features read any rig that has every canonical joint: clips of other rigs (a two-joint
     BVH)."""
     layout = dict(corpus.q.job.clip_layouts())
@@ -316,7 +318,7 @@ def unreadable_clips(
         layouts = Layouts(corpus)
         posable = {s: _posable(layouts[s]) for s in set(subjects.values())}
         return sorted({c for c in wanted if not posable[subjects[c]]})
-    trained = {*layouts_of(corpus, training_clips, layout), *(pose_layouts or ())}
+    trained = trained_layouts(corpus, training_clips, pose_layouts, layout)
     return sorted({c for c in wanted if layout[c] not in trained})
 
 
