@@ -422,12 +422,15 @@ def find_subclips(
         sym, exclude = string_of_file(corpus, codebook_id, level, query, asf), None
     else:
         raise _not_found(query)
-    # A reader may hold an index built before clips were removed (a writer rebuilds it):
-    # their ranges are not answers. Such an index is searched whole, then they are left
-    # out (a removed clip can hold any number of the best ranges). Looked up only for a
-    # stale index: 0.2 s for 100,000 ids, where the staleness test is one count.
+    # A reader may hold an index built before clips were removed (load_index rebuilt a
+    # writer's): their ranges are not answers. Such an index is searched whole, then they
+    # are left out (a removed clip can hold any number of the best ranges). Looked up only
+    # for a stale index: 0.2 s for 100,000 ids, where the staleness test is one count.
     gone = set()
-    if corpus.q.retrieval.subclip_index_stale(codebook_id=codebook_id, level=level):
+    stale = corpus.read_only and corpus.q.retrieval.subclip_index_stale(
+        codebook_id=codebook_id, level=level
+    )
+    if stale:
         gone = set(corpus.q.retrieval.not_stored(ids=[str(c) for c in index.clip_ids]))
     hits = index.search(
         np.asarray(sym, np.int64),
