@@ -73,6 +73,20 @@ class ClipSet:
             self.clip_ids[idx],
         )
 
+    def every(self, step: int) -> ClipSet:
+        """Every ``step``-th frame of each clip (frames ``0, step, 2 step, ...``), every
+        representation, as views of the arrays (nothing is copied); ``self`` for 1."""
+        if step == 1:
+            return self
+        return ClipSet(
+            {
+                rep: [np.asarray(clip)[::step] for clip in clips]
+                for rep, clips in self.features.items()
+            },
+            self.parts,
+            self.clip_ids,
+        )
+
     def clips(self, representation: str) -> list[np.ndarray]:
         """The per-clip arrays of one representation, or a ValueError naming the ones there
         are."""

@@ -44,12 +44,12 @@ import numpy as np
 import sklearn
 from sklearn.base import BaseEstimator, ClassifierMixin
 from sklearn.utils import check_random_state
-from sklearn.utils.validation import check_is_fitted
+from sklearn.utils.validation import check_is_fitted, validate_data
 
 from mocapdb.kernels.features import Representation
 from mocapdb.models.calibration import METHODS as CALIBRATIONS
 from mocapdb.models.calibration import ConfidenceCalibrator
-from mocapdb.models.clips import BODY_PARTS, as_clipset
+from mocapdb.models.clips import BODY_PARTS, ClipSet, as_clipset
 from mocapdb.models.codebook_encoder import CodebookEncoder, FrameStack
 from mocapdb.models.dominant import TRIM, slice_clips, trim_ranges
 from mocapdb.models.folds import FitLog, search_folds
@@ -111,7 +111,20 @@ class ImprovedClassifier(TwoViews, ClassifierMixin, BaseEstimator):
     n_codebooks : int, default 3
         Independent codebook sets per representation (seeds drawn from ``random_state``).
     subsample : int, default 4
-        Codebooks are fitted on every ``subsample``-th training frame.
+        Codebooks are fitted on every ``subsample``-th training frame the model reads (so on
+        every ``frame_step * subsample``-th frame of a clip).
+    frame_step : int, default 2
+        The model reads every ``frame_step``-th frame of each clip, for everything it does
+        with a clip: codebooks, histograms, motion strings, trims. At HDM05's and CMU's 120
+        Hz, neighbouring frames are nearly one pose, and every second frame is as accurate
+        as every frame (HDM05 cross-subject seeds 0-9: 1 error in 990 against 2;
+        leave-one-subject-out: 5 in 2,870 as before; open set on seeds 0-2: the same
+        AUROC, 98.0% known against 98.2%, 86.2% of unknown clips rejected as before) in
+        60% of the fit + predict time. The histograms of frame ranges
+        (:meth:`range_histograms`, the segments' :mod:`mocapdb.models.range_scores`) count
+        every frame of a range: a range may be shorter than the step, and a share is a
+        share either way. Models stored before this parameter read every frame, as
+        ``frame_step=1``.
     n_iter : int, default 5
         Maximum Lloyd iterations per codebook level (:func:`mocapdb.kernels.tsvq.fit_tsvq`).
         5 is as accurate as 20 on HDM05 (cross-subject 100% for seeds 0-2 with both;
@@ -145,8 +158,9 @@ class ImprovedClassifier(TwoViews, ClassifierMixin, BaseEstimator):
         judged by the per-bone view alone). It never names a clip: labels, confidence and
         trims stay this model's own. None: one view.
     novelty_view_subsample : int, default 8
-        ``subsample`` of the second view's codebooks (every 8th frame: its codebooks are a
-        third of the fit time they would be on every 4th).
+        ``subsample`` of the second view's codebooks (every 8th frame read, so every 16th of
+        a clip at the default ``frame_step``: its codebooks are a third of the fit time they
+        would be on every 4th).
     string_levels : sequence of int, default (3,)
         Candidate levels of a motion-string term in the two-view rule
         (:mod:`mocapdb.models.string_term`): the level, or no term, whose rule ranks the
@@ -214,6 +228,7 @@ class ImprovedClassifier(TwoViews, ClassifierMixin, BaseEstimator):
         level_sets=((3, 4, 5, 6, 7), (4, 5, 6)),
         n_codebooks=3,
         subsample=4,
+        frame_step=2,
         n_iter=5,
         kernels=("hellinger",),
         C_grid=(1.0, 10.0, 100.0, 1000.0),
@@ -235,6 +250,7 @@ class ImprovedClassifier(TwoViews, ClassifierMixin, BaseEstimator):
         self.level_sets = level_sets
         self.n_codebooks = n_codebooks
         self.subsample = subsample
+        self.frame_step = frame_step
         self.n_iter = n_iter
         self.kernels = kernels
         self.C_grid = C_grid
@@ -275,6 +291,9 @@ class ImprovedClassifier(TwoViews, ClassifierMixin, BaseEstimator):
             or self.n_codebooks < 1
         ):
             raise ValueError(f"'n_codebooks' must be an int >= 1 (got {self.n_codebooks!r})")
+        step = self.frame_step
+        if isinstance(step, bool) or not isinstance(step, int | np.integer) or step < 1:
+            raise ValueError(f"'frame_step' must be an int >= 1 (got {step!r})")
         if self.calibration not in CALIBRATIONS:
             raise ValueError(
                 f"'calibration' must be one of {CALIBRATIONS} (got {self.calibration!r})"
@@ -291,6 +310,11 @@ class ImprovedClassifier(TwoViews, ClassifierMixin, BaseEstimator):
         ):
             raise ValueError(f"'string_levels' must be a sequence of ints >= 1 (got {levels!r})")
         return [tuple(int(L) for L in s) for s in sets]
+
+    def _read(self, X) -> ClipSet:
+        """The clips of ``X`` as the model reads them: every ``frame_step``-th frame."""
+        # Models stored before frame_step existed read every frame.
+        return as_clipset(X).every(int(getattr(self, "frame_step", 1)))
 
     def _encode(self, X, stack=None, first=None) -> list[dict[str, np.ndarray]]:
         """Every codebook's deepest-level codeword shares per part, (n_clips, 2**depth) each:
@@ -346,7 +370,7 @@ class ImprovedClassifier(TwoViews, ClassifierMixin, BaseEstimator):
         """
         level_sets = self._check_params()
         with _internal_arrays():
-            self._fit(level_sets, as_clipset(X, clip_ids), y, groups)
+            self._fit(level_sets, self._read(as_clipset(X, clip_ids)), y, groups)
         return self
 
     def _fit(self, level_sets, X, y, groups, folds=None):
@@ -388,13 +412,14 @@ class ImprovedClassifier(TwoViews, ClassifierMixin, BaseEstimator):
         self.cv_results_ = {}
         if folds is None:
             folds = search_folds(yi, self.n_splits, rng, groups)
+        dist = {}  # candidate -> its training distances (n x n), for the final fit
         if folds:
 
             def grams():
                 # A generator: one candidate's Gram matrices in memory at a time.
                 for levels, kernel in candidates:
                     H = pyramid(deep, levels)
-                    D = distances(H, H, kernel)
+                    D = dist[levels, kernel] = distances(H, H, kernel)
                     scale = kernel_scale(D)
                     for g in self.gamma_grid:
                         yield (levels, kernel, g), np.exp(-g * scale * D)
@@ -413,8 +438,10 @@ class ImprovedClassifier(TwoViews, ClassifierMixin, BaseEstimator):
             "cv_accuracy": accuracy,
         }
         H = pyramid(deep, levels)
+        D = dist.get((levels, kernel))
+        dist.clear()  # the other candidates' matrices
         self.svm_ = PoseHistogramSVM(kernel, C_grid=(C,), gamma_grid=(g,))
-        self.svm_.fit(H, yi, ids)
+        self.svm_.fit(H, yi, ids, distances_=D)
         self.y_fit_ = yi
         log.extend_from("final ", self.svm_.fit_log_)
         two_views = bool(self.view_representations()) and all(
@@ -422,7 +449,8 @@ class ImprovedClassifier(TwoViews, ClassifierMixin, BaseEstimator):
         )
         levels = list(self.string_levels) if (two_views and folds) else []
         sets = {L: string_sets(first, self._first_depths(), L) for L in levels}
-        sim = self._fit_trust(H, yi, folds, ids, log, [string_affinity(sets[L]) for L in levels])
+        affinities = [string_affinity(sets[L]) for L in levels]
+        sim = self._fit_trust(H, D, yi, folds, ids, log, affinities)
         self.view_, self.open_rule_, self.string_level_, self.strings_ = None, None, None, []
         if self.novelty_ is not None and two_views:
             # Drawn after everything else: the first view is the same with or without it.
@@ -435,13 +463,14 @@ class ImprovedClassifier(TwoViews, ClassifierMixin, BaseEstimator):
     def _first_depths(self) -> list[dict]:
         return [enc.depths_ for _, enc in self.encoders_[: self._set_size()]]
 
-    def _fit_trust(self, H, yi, folds, ids, log, affinities=()):
+    def _fit_trust(self, H, D, yi, folds, ids, log, affinities=()):
         """The calibration map and the novelty rule, from the inner folds (training clips
-        only; see :mod:`mocapdb.models.open_set`); returns the simulation (or None)."""
+        only; see :mod:`mocapdb.models.open_set`); returns the simulation (or None).
+        ``D``: the distances of ``H`` to itself (the search's)."""
         self.calibrator_, self.novelty_ = None, None
         if not folds:
             return None
-        K = np.exp(-self.svm_.gamma_ * distances(H, H, self.selected_["kernel"]))
+        K = np.exp(-self.svm_.gamma_ * D)
         R = unit_roots(H)
         sim = simulate_open_set(K, R @ R.T, yi, folds, self.svm_.C_, affinities)
         log.add("open-set simulation", ids)
@@ -463,14 +492,15 @@ class ImprovedClassifier(TwoViews, ClassifierMixin, BaseEstimator):
 
     def _histograms(self, X) -> np.ndarray:
         check_is_fitted(self, "svm_")
-        return pyramid(self._encode(as_clipset(X)), self.selected_["levels"])
+        return pyramid(self._encode(self._read(X)), self.selected_["levels"])
 
     def range_histograms(self, X, starts, ends) -> np.ndarray:
         """Histograms of frame ranges ``[starts[i], ends[i])`` of the single clip in ``X``,
         shape (n_ranges, n_features): the clip is encoded once and each range's codeword
         counts are differences of running counts, so thousands of candidate ranges cost
         about as much as one clip. Equal to encoding each range's slice of the features
-        (which is the range's own features only for representations without ``center``)."""
+        (which is the range's own features only for representations without ``center``).
+        Every frame of a range counts, whatever ``frame_step``."""
         check_is_fitted(self, "svm_")
         X = as_clipset(X)
         if len(X) != 1:
@@ -556,16 +586,25 @@ class ImprovedClassifier(TwoViews, ClassifierMixin, BaseEstimator):
             return 0.0
         return rule.threshold_ - self.novelty_.threshold_
 
-    def _class_margins(self, H):
+    def _class_margins(self, H, K=None):
+        """:func:`class_margins` of histograms ``H``; ``K``: their kernel values against every
+        training clip, if computed (else only the support vectors' columns are)."""
         with _internal_arrays():
-            return class_margins(self.svm_.svc_, self.svm_._gram(H))
+            return class_margins(self.svm_.svc_, self.svm_._gram(H) if K is None else K)
 
-    def _novelty_terms(self, H, pred, margin):
-        """(distance, margin, density) of histograms ``H`` to the training clips of ``pred``."""
+    def _gram_to_fit(self, H):
+        """Kernel values of histograms ``H`` against every training clip: the density term
+        reads them all, and the SVM the support vectors' among them (one evaluation)."""
+        svm = self.svm_
+        H = validate_data(svm, H, dtype=np.float64, reset=False)
+        return gram(H, svm.H_fit_, svm.kernel, svm.gamma_, fitted=True)
+
+    def _novelty_terms(self, H, pred, margin, K):
+        """(distance, margin, density) of histograms ``H`` to the training clips of ``pred``
+        (``K``: :meth:`_gram_to_fit` of ``H``)."""
         svm = self.svm_
         fit_roots = kept(svm.H_fit_, "unit roots", lambda: unit_roots(svm.H_fit_))
         dist = nearest_distance(unit_roots(H), fit_roots, self.y_fit_, pred)
-        K = gram(H, svm.H_fit_, svm.kernel, svm.gamma_, fitted=True)
         return dist, margin, class_density(K, self.y_fit_, pred)
 
     def assess(self, X=None, labels=None, *, histograms=None) -> Assessment:
@@ -574,9 +613,14 @@ class ImprovedClassifier(TwoViews, ClassifierMixin, BaseEstimator):
         view (its novelty shifted onto :attr:`threshold_`; :meth:`predict_open` adds the
         second view). ``labels`` (class names, one per clip) judges that class instead of
         the best one."""
+        return self._assess(X, labels, histograms)[0]
+
+    def _assess(self, X, labels, histograms):
+        """(:meth:`assess`, the per-bone novelty terms it scored or None without a rule)."""
         check_is_fitted(self, "svm_")
         H = self._histograms(X) if histograms is None else np.asarray(histograms)
-        pred, M, votes = self._class_margins(H)
+        K = None if self.novelty_ is None else self._gram_to_fit(H)
+        pred, M, votes = self._class_margins(H, K)
         if labels is not None:
             labels = np.asarray(labels)
             pred = np.minimum(np.searchsorted(self.classes_, labels), len(self.classes_) - 1)
@@ -585,18 +629,20 @@ class ImprovedClassifier(TwoViews, ClassifierMixin, BaseEstimator):
         rows = np.arange(len(pred))
         margin = M[rows, pred]
         best = self.classes_[pred]
+        terms = None
         if self.novelty_ is None:
             novelty = np.full(len(pred), np.nan)
             decision = best.astype(object)
         else:
-            novelty = self.novelty_.score(*self._novelty_terms(H, pred, margin)) + self._shift()
+            terms = self._novelty_terms(H, pred, margin, K)
+            novelty = self.novelty_.score(*terms) + self._shift()
             decision = np.where(novelty > self.threshold_, UNKNOWN, best).astype(object)
         n = (
             np.array([len(x) for x in next(iter(as_clipset(X).features.values()))])
             if (X is not None)
             else np.zeros(len(pred), dtype=np.int64)
         )
-        return Assessment(
+        judged = Assessment(
             decision,
             best,
             self.confidence(margin),
@@ -606,6 +652,7 @@ class ImprovedClassifier(TwoViews, ClassifierMixin, BaseEstimator):
             np.column_stack([np.zeros(len(pred), dtype=np.int64), n]),
             H,
         )
+        return judged, terms
 
     def predict_open(self, X) -> Assessment:
         """:meth:`assess` of each clip, named after its most class-like range among the
@@ -616,16 +663,22 @@ class ImprovedClassifier(TwoViews, ClassifierMixin, BaseEstimator):
         the whole clip's."""
         check_is_fitted(self, "svm_")
         X = as_clipset(X)
+        n_frames = np.array([len(x) for x in next(iter(X.features.values()))], dtype=np.int64)
+        # Everything below reads the frames the model reads; the spans it returns are
+        # frames of the clips as given (a range read as frames a..b-1 covers the clip's
+        # frames up to the next one read).
+        X = self._read(X)
+        step = int(getattr(self, "frame_step", 1))
         lengths = np.array([len(x) for x in next(iter(X.features.values()))], dtype=np.int64)
         spans = [(i, a, b) for i, n in enumerate(lengths) for a, b in trim_ranges(n, self.trim)[1:]]
         first = []
         deep, deep_spans = self._encode_with_spans(X, spans, first)
         levels = self.selected_["levels"]
-        whole = self.assess(histograms=pyramid(deep, levels))
-        whole.spans[:, 1] = lengths
+        whole, terms = self._assess(None, None, pyramid(deep, levels))
+        whole.spans[:, 1] = n_frames
         # The trims are ranked by the per-bone view, which scores them (the whole clip too).
         key_whole = whole.novelty if self.novelty_ is not None else -whole.margin
-        whole = self._both_views(X, whole, first)
+        whole = self._both_views(X, whole, first, terms)
         if not spans:
             return whole
         part = self.assess(histograms=pyramid(deep_spans, levels))
@@ -648,9 +701,8 @@ class ImprovedClassifier(TwoViews, ClassifierMixin, BaseEstimator):
             out[f][take] = getattr(part, f)[pick[take]]
         accepted = out["labels"] != UNKNOWN
         out["labels"][accepted] = out["best_labels"][accepted]
-        out["spans"][take] = np.array([[spans[j][1], spans[j][2]] for j in pick[take]]).reshape(
-            -1, 2
-        )
+        read = np.array([[spans[j][1], spans[j][2]] for j in pick[take]]).reshape(-1, 2)
+        out["spans"][take] = np.minimum(read * step, n_frames[take, None])
         return Assessment(**out)
 
     def predict_scores(self, X) -> tuple[np.ndarray, np.ndarray]:

@@ -95,7 +95,7 @@ class PoseHistogramSVM(ClassifierMixin, BaseEstimator):
         self.ovr = ovr
         self.random_state = random_state
 
-    def fit(self, H, y, clip_ids=None, groups=None):
+    def fit(self, H, y, clip_ids=None, groups=None, *, distances_=None):
         """Select (C, gamma) by cross-validation on ``H`` only, then fit on all of it.
 
         Parameters
@@ -108,6 +108,9 @@ class PoseHistogramSVM(ClassifierMixin, BaseEstimator):
         groups : array-like, shape (n_clips,), optional
             E.g. subjects: the grid search then holds out whole groups
             (:func:`mocapdb.models.folds.inner_folds`).
+        distances_ : ndarray, shape (n_clips, n_clips), optional
+            ``distances(H, H, kernel)`` where the caller has it already (the improved model's
+            search computed it for the selected levels).
         """
         if self.kernel not in KERNELS:
             raise ValueError(f"'kernel' must be one of {KERNELS} (got {self.kernel!r})")
@@ -128,7 +131,7 @@ class PoseHistogramSVM(ClassifierMixin, BaseEstimator):
         if len(self.classes_) < 2:
             raise ValueError(f"'y' must hold at least 2 classes (got {len(self.classes_)} class)")
         rng = check_random_state(self.random_state)
-        D = distances(H, H, self.kernel)
+        D = distances(H, H, self.kernel) if distances_ is None else distances_
         scale = kernel_scale(D)
         self.cv_results_ = {}
         if len(self.C_grid) * len(self.gamma_grid) == 1:

@@ -18,9 +18,24 @@ def pyramid(deep, levels) -> np.ndarray:
     """The pyramid at ``levels`` of every codebook's per-part deepest shares in ``deep`` (a
     list of dicts part -> (n_clips, 2**depth)), concatenated: part after part, level after
     level, codebook after codebook (the column order of
-    :func:`mocapdb.models.codebook_encoder.histograms` per level), shape (n_clips, n_columns)."""
+    :func:`mocapdb.models.codebook_encoder.histograms` per level), shape (n_clips, n_columns).
+
+    Every (codebook, part) block of one depth is halved level by level in one stacked array:
+    a handful of array operations per call rather than one small sum per block and level
+    (720 of them in a fit; they were 5% of its time)."""
+    blocks = [shares[part] for shares in deep for part in BODY_PARTS]
+    if not blocks or len({b.shape[1] for b in blocks}) > 1:  # none, or trees of other depths
+        return np.hstack(
+            [coarsen(shares[part], L) for shares in deep for L in levels for part in BODY_PARTS]
+        )
+    n, P = len(blocks[0]), len(BODY_PARTS)
+    x = np.stack(blocks, axis=1)  # (n_clips, n_codebooks * P, 2**depth)
+    at = {x.shape[2]: x}
+    while x.shape[2] > 2 ** min(levels):
+        x = x[:, :, 0::2] + x[:, :, 1::2]
+        at[x.shape[2]] = x
     return np.hstack(
-        [coarsen(shares[part], L) for shares in deep for L in levels for part in BODY_PARTS]
+        [at[2**L][:, c * P : (c + 1) * P].reshape(n, -1) for c in range(len(deep)) for L in levels]
     )
 
 
@@ -44,5 +59,8 @@ def deep_shares(codes, depth: int) -> np.ndarray:
 def coarsen(shares: np.ndarray, level: int) -> np.ndarray:
     """Shares at a shallower ``level``: children ``2i, 2i+1`` sum into node ``i`` (the
     greedy codes' prefix property), shape (n_clips, 2**level)."""
-    n, bins = shares.shape
-    return shares.reshape(n, 2**level, bins // 2**level).sum(axis=2)
+    # Halved level by level, as pyramid() sums them (the same numbers either way).
+    x = shares
+    while x.shape[1] > 2**level:
+        x = x[:, 0::2] + x[:, 1::2]
+    return x

@@ -128,6 +128,7 @@ class RangeClassifier(ClassifierMixin, BaseEstimator):
             kernels=("hellinger",),
             n_codebooks=self.n_codebooks,
             n_iter=20,  # the segmenter's constants were tuned with these codebooks
+            frame_step=1,  # ... and histograms of every frame
             novelty_view=None,  # it only scores ranges: no open-set decision
             random_state=int(rng.randint(0, 2**31 - 1)),
         )

@@ -125,6 +125,10 @@ class _HeldOutSVC:
         self.classes_ = classes
         self._model = model  # support, SVs, n per class, dual coefs, intercepts, probA/B
 
+    @property
+    def dual_coef_(self):
+        return self._model[3]
+
     def decision_function(self, K):
         support, sv, n_class_sv, dual, intercept, prob_a, prob_b = self._model
         dec = _libsvm.decision_function(
@@ -189,7 +193,8 @@ def select_svm(
     the folds are easy; ties are broken by the mean held-out margin of the true class (the
     mean, over the binary SVMs that involve it, of the decision value signed towards it):
     the cell that separates the held-out clips most confidently. Remaining ties go to the
-    earliest key, then the smallest C.
+    earliest key, then the smallest C. A fold whose solution has no multiplier at its bound
+    is not solved again for a larger C (:func:`_below_bound`).
 
     Parameters
     ----------
@@ -209,22 +214,48 @@ def select_svm(
     n_held = sum(len(ho) for _, ho in folds)
     table = {}
     for key, K in grams:
+        # A fold's (correct, margin) under a C whose solution no larger C changes.
+        final: list[tuple[int, float] | None] = [None] * len(folds)
         for C in sorted(C_grid):
             correct, margin = 0, 0.0
-            for tr, ho in folds:
-                svc = fit_held_out(K[np.ix_(tr, tr)], y[tr], C)
-                votes, conf = ovo_votes(svc, K[np.ix_(ho, tr)])
-                pred = svc.classes_[break_ties(votes, conf).argmax(axis=1)]
-                correct += int((pred == y[ho]).sum())
-                # Column of each held-out clip's true class; a class missing from the fold's
-                # training clips (possible with tiny classes) contributes no margin.
-                col = np.minimum(np.searchsorted(svc.classes_, y[ho]), len(svc.classes_) - 1)
-                rows = np.flatnonzero(svc.classes_[col] == y[ho])
-                margin += float(conf[rows, col[rows]].sum()) / max(len(svc.classes_) - 1, 1)
+            for f, (tr, ho) in enumerate(folds):
+                if final[f] is None:
+                    svc = fit_held_out(K[np.ix_(tr, tr)], y[tr], C)
+                    scored = _held_out_score(svc, K[np.ix_(ho, tr)], y[ho])
+                    if _below_bound(svc, C):
+                        final[f] = scored
+                else:
+                    scored = final[f]
+                correct += scored[0]
+                margin += scored[1]
             table[key, C] = (correct / n_held, margin / n_held)
     best = max(table.values())
     key, C = next(k for k, v in table.items() if v == best)
     return key, C, table
+
+
+def _held_out_score(svc, K: np.ndarray, y: np.ndarray) -> tuple[int, float]:
+    """(right answers, summed margin of the true class) of a fold's SVM on its held-out
+    clips (kernel rows ``K`` against the fold's training clips, classes ``y``)."""
+    votes, conf = ovo_votes(svc, K)
+    pred = svc.classes_[break_ties(votes, conf).argmax(axis=1)]
+    # Column of each held-out clip's true class; a class missing from the fold's training
+    # clips (possible with tiny classes) contributes no margin.
+    col = np.minimum(np.searchsorted(svc.classes_, y), len(svc.classes_) - 1)
+    rows = np.flatnonzero(svc.classes_[col] == y)
+    margin = float(conf[rows, col[rows]].sum()) / max(len(svc.classes_) - 1, 1)
+    return int((pred == y).sum()), margin
+
+
+def _below_bound(svc, C: float) -> bool:
+    """Whether every multiplier of ``svc``'s binary SVMs is below its bound ``C``. Such a
+    solution is one libsvm stops at for every larger C too: with no multiplier at the
+    bound, its optimality test, and the free vectors that set each intercept, do not
+    depend on C. :func:`select_svm` then scores it for the larger Cs rather than solving
+    again (a new solve would stop at another point within libsvm's tolerance, not at a
+    better one), so those cells tie with it and the smaller C is kept. On HDM05's inner
+    folds every solution at C = 10 is below the bound: 100 and 1000 cost no solve."""
+    return bool(np.all(np.abs(svc.dual_coef_) < C))
 
 
 def ovo_votes(svc: SVC, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -67,6 +67,7 @@ class TwoViews:
             level_sets=self.level_sets,
             n_codebooks=self.n_codebooks,
             subsample=self.novelty_view_subsample,
+            frame_step=1,  # X is read already: every frame_step-th frame of the clips
             n_iter=self.n_iter,
             kernels=self.kernels,
             C_grid=self.C_grid,
@@ -99,9 +100,10 @@ class TwoViews:
         """The terms of the clips of ``X`` as this model sees them (the second view's own
         class, distance, margin and density), shape (n, 3)."""
         H = self._histograms(X)
-        pred, M, _ = self._class_margins(H)
+        K = self._gram_to_fit(H)
+        pred, M, _ = self._class_margins(H, K)
         margin = M[np.arange(len(pred)), pred]
-        return NoveltyRule.signed_terms(*self._novelty_terms(H, pred, margin))
+        return NoveltyRule.signed_terms(*self._novelty_terms(H, pred, margin, K))
 
     def _view_agrees(self, X, spans, labels) -> np.ndarray:
         """Whether the second view, judging each range ``(i, a, b)`` of ``spans`` as a clip,
@@ -122,18 +124,16 @@ class TwoViews:
         reps = (view.pose_representation, view.velocity_representation)
         return view if all(r in X.features for r in reps if r is not None) else None
 
-    def _both_views(self, X, whole, first):
+    def _both_views(self, X, whole, first, first_terms):
         """``whole`` with the novelty and decision of both views' rule, where there is a
         second view and ``X`` holds its features (``first``: the codes of the first
-        codebook set, for the motion-string term)."""
+        codebook set, for the motion-string term; ``first_terms``: the per-bone view's
+        novelty terms of ``whole``)."""
         view = self._view_for(X)
-        if view is None:
+        if view is None or first_terms is None:  # no view, or no rule to join it
             return whole
         pred = np.searchsorted(self.classes_, whole.best_labels)
-        first_terms = NoveltyRule.signed_terms(
-            *self._novelty_terms(whole.histograms, pred, whole.margin)
-        )
-        terms = [first_terms, view._view_terms(X)]
+        terms = [NoveltyRule.signed_terms(*first_terms), view._view_terms(X)]
         if getattr(self, "string_level_", None) is not None:
             queries = string_sets(first, self._first_depths(), self.string_level_)
             S = string_affinity(queries, [unpack(*s) for s in self.strings_])

@@ -24,6 +24,7 @@ from mocapdb.models.method_a import MotionStringClassifier, class_means, vote_sc
 from mocapdb.models.method_b import PoseHistogramSVM
 from mocapdb.models.paper import PaperSuite
 from mocapdb.models.protocols import folds
+from mocapdb.models.pyramid import coarsen, pyramid
 from mocapdb.pipeline.dataset import load_dataset
 from mocapdb.pipeline.label_sets import import_labels
 
@@ -337,6 +338,67 @@ def test_improved_is_deterministic_and_clonable():
     np.testing.assert_array_equal(runs[0][1], runs[1][1])
     np.testing.assert_allclose(runs[0][1].sum(axis=1), 1.0)
     assert (runs[0][0] == y[te]).mean() >= 0.8
+
+
+def test_frame_step_reads_every_kth_frame_and_reports_frames_of_the_clips():
+    """A model at frame_step k is a frame_step 1 model of every k-th frame of the clips; the
+    spans it names clips by are frames of the clips as given."""
+    X, y, subjects = synthetic_clips()
+    step = 3
+    # trim_gain far below 0: a trim names every clip, so their spans are mapped back.
+    kw = dict(SMALL_IMPROVED, trim=(0.0, 0.2), trim_gain=-1e9, random_state=0)
+    model = ImprovedClassifier(frame_step=step, **kw).fit(X, y, groups=subjects)
+    strided = X.every(step)
+    assert all(
+        len(a) == -(-len(b) // step)
+        for a, b in zip(strided.features["raw"], X.features["raw"], strict=True)
+    )
+    ref = ImprovedClassifier(frame_step=1, **kw).fit(strided, y, groups=subjects)
+    got, want = model.predict_open(X), ref.predict_open(strided)
+    for field in ("labels", "best_labels", "confidence", "novelty", "margin", "histograms"):
+        np.testing.assert_array_equal(getattr(got, field), getattr(want, field), err_msg=field)
+    n = np.array([len(x) for x in X.features["raw"]])
+    np.testing.assert_array_equal(got.spans, np.minimum(want.spans * step, n[:, None]))
+    assert (got.spans[:, 0] > 0).any() and (got.spans[:, 1] < n).any()  # trims named clips
+    np.testing.assert_array_equal(model.transform(X), ref.transform(strided))
+    np.testing.assert_array_equal(model.predict(X), ref.predict(strided))
+    # A model stored before the parameter existed has no such attribute: it reads every frame.
+    legacy = clone(model).set_params(frame_step=1)
+    legacy.__dict__.update({k: v for k, v in model.__dict__.items() if k.endswith("_")})
+    every = legacy.transform(X)
+    del legacy.frame_step
+    np.testing.assert_array_equal(legacy.transform(X), every)
+    assert not np.array_equal(every, model.transform(X))
+
+
+@pytest.mark.parametrize("step", [0, -1, 1.5, True, "2"])
+def test_improved_rejects_a_bad_frame_step(step):
+    X, y, _ = synthetic_clips()
+    with pytest.raises(ValueError, match="'frame_step' must be an int >= 1"):
+        ImprovedClassifier(frame_step=step, **SMALL_IMPROVED).fit(X, y)
+
+
+def test_pyramid_halves_each_block_as_a_sum_of_adjacent_bins():
+    rng = np.random.default_rng(0)
+    deep = [{p: rng.random((5, 32)) for p in BODY_PARTS} for _ in range(2)]
+    levels = (2, 3, 5)
+
+    def by_block(deep, levels):  # the layout, block by block, from sums of adjacent bins
+        return np.hstack(
+            [
+                sh[p].reshape(len(sh[p]), 2**L, -1).sum(axis=2)
+                for sh in deep
+                for L in levels
+                for p in BODY_PARTS
+            ]
+        )
+
+    H = pyramid(deep, levels)
+    np.testing.assert_allclose(H, by_block(deep, levels), rtol=0, atol=1e-14)
+    want = [coarsen(sh[p], L) for sh in deep for L in levels for p in BODY_PARTS]
+    np.testing.assert_array_equal(H, np.hstack(want))
+    deep[1]["rleg"] = rng.random((5, 16))  # a tree of another depth: block by block
+    np.testing.assert_allclose(pyramid(deep, (2, 3)), by_block(deep, (2, 3)), rtol=0, atol=1e-14)
 
 
 def test_inner_folds_hold_out_whole_groups():

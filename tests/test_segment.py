@@ -74,6 +74,7 @@ def test_range_histograms_equal_encoding_each_slice():
         level_sets=((2, 4),),
         n_codebooks=2,
         subsample=1,
+        frame_step=1,  # its clips' histograms count every frame, as a range's always do
         C_grid=(10.0,),
         gamma_grid=(1.0,),
         random_state=0,
@@ -191,7 +192,12 @@ def test_range_scorer_equals_the_model_on_each_centred_range():
         np.arange(len(y)),
     )
     est = ImprovedClassifier(
-        depth=5, level_sets=((2, 3),), n_codebooks=2, subsample=1, random_state=0
+        depth=5,
+        level_sets=((2, 3),),
+        n_codebooks=2,
+        subsample=1,
+        frame_step=1,  # as the scorer, which counts every frame of a range
+        random_state=0,
     ).fit(X, y)
     long = np.concatenate([raw[0], raw[1], raw[2]])
     uncentred = {"rotmat+heading": long, vel: np.diff(long, axis=0, prepend=long[:1])}

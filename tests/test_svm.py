@@ -147,3 +147,46 @@ def test_two_class_tallies_follow_scikit_learns_sign():
     pred, weakest, _ = svm.class_margins(_Decisions(2, dec), None)
     np.testing.assert_array_equal(pred, [1, 0, 1])
     np.testing.assert_array_equal(weakest, [[-2, 2], [1, -1], [0, 0]])
+
+
+def _separable(n=60, k=3, seed=0):
+    rng = np.random.default_rng(seed)
+    y = np.arange(n) % k
+    H = rng.random((n, 12))
+    H[:, :k] += 3 * np.eye(k)[y]  # each class far from the others
+    held = [np.arange(n) % 4 == f for f in range(4)]
+    folds = [(np.flatnonzero(~h), np.flatnonzero(h)) for h in held]
+    return np.exp(-svm.distances(H, H, "hellinger")), y, folds
+
+
+def test_search_takes_a_solution_below_its_bound_for_every_larger_C(monkeypatch):
+    K, y, folds = _separable()
+    real = svm.fit_held_out
+    # Every fold's solution at C = 10 has its multipliers below 10 (checked here) ...
+    assert all(svm._below_bound(real(K[np.ix_(tr, tr)], y[tr], 10.0), 10.0) for tr, _ in folds)
+    solved = []
+    monkeypatch.setattr(svm, "fit_held_out", lambda K, y, C: solved.append(C) or real(K, y, C))
+    key, C, table = svm.select_svm([("k", K)], y, (1000.0, 10.0, 100.0), folds)
+    # ... so 100 and 1000 cost no solve and tie with it, and the smaller C is chosen.
+    assert solved == [10.0] * len(folds)
+    assert table["k", 10.0] == table["k", 100.0] == table["k", 1000.0]
+    assert (key, C) == ("k", 10.0)
+    # Solving again at every C answers the same, with margins within libsvm's tolerance.
+    monkeypatch.setattr(svm, "_below_bound", lambda svc, C: False)
+    _, _, again = svm.select_svm([("k", K)], y, (10.0, 100.0, 1000.0), folds)
+    assert len(solved) == 4 * len(folds)
+    for C in (100.0, 1000.0):
+        assert again["k", C][0] == table["k", C][0] == 1.0
+        assert np.isclose(again["k", C][1], table["k", C][1], rtol=1e-2)
+
+
+def test_search_solves_again_where_a_multiplier_is_at_its_bound(monkeypatch):
+    K, y, folds = _separable()
+    real = svm.fit_held_out
+    tr = folds[0][0]
+    assert not svm._below_bound(real(K[np.ix_(tr, tr)], y[tr], 1e-3), 1e-3)  # all at 1e-3
+    solved = []
+    monkeypatch.setattr(svm, "fit_held_out", lambda K, y, C: solved.append(C) or real(K, y, C))
+    _, _, table = svm.select_svm([("k", K)], y, (1e-3, 10.0), folds)
+    assert solved == [1e-3] * len(folds) + [10.0] * len(folds)
+    assert table["k", 1e-3] != table["k", 10.0]

@@ -249,6 +249,9 @@ def _encoder_sets(model, kind, est, task: FitTask, fitted: Fitted) -> list[tuple
     """The estimator's TSVQ trees as codebook sets ``<model>:<name>``: (codebook_sets row,
     part -> tree) each."""
     sets = []
+    # The frames of a clip the trees were fitted on: the model reads every frame_step-th
+    # (its second view reads what it reads), the encoder every subsample-th of those.
+    step = int(getattr(est, "frame_step", 1))
     for name, enc in kind.encoders(est).items():
         row = {
             "codebook_id": f"{model}:{name}",
@@ -256,7 +259,7 @@ def _encoder_sets(model, kind, est, task: FitTask, fitted: Fitted) -> list[tuple
             "parts": list(enc.trees_),
             "depth": max(enc.depths_.values()),
             "n_iter": enc.n_iter,
-            "subsample": enc.subsample,
+            "subsample": enc.subsample * step,
             "random_state": task.random_state,
             "clips": list(task.data.clip_ids),
             "clips_query": None,
