@@ -311,10 +311,14 @@ class ImprovedClassifier(TwoViews, ClassifierMixin, BaseEstimator):
             raise ValueError(f"'string_levels' must be a sequence of ints >= 1 (got {levels!r})")
         return [tuple(int(L) for L in s) for s in sets]
 
+    def __setstate__(self, state):
+        # Models stored before frame_step existed read every frame (skops and pickle both
+        # restore an estimator through here).
+        super().__setstate__({"frame_step": 1, **state})
+
     def _read(self, X) -> ClipSet:
         """The clips of ``X`` as the model reads them: every ``frame_step``-th frame."""
-        # Models stored before frame_step existed read every frame.
-        return as_clipset(X).every(int(getattr(self, "frame_step", 1)))
+        return as_clipset(X).every(int(self.frame_step))
 
     def _encode(self, X, stack=None, first=None) -> list[dict[str, np.ndarray]]:
         """Every codebook's deepest-level codeword shares per part, (n_clips, 2**depth) each:
@@ -668,7 +672,7 @@ class ImprovedClassifier(TwoViews, ClassifierMixin, BaseEstimator):
         # frames of the clips as given (a range read as frames a..b-1 covers the clip's
         # frames up to the next one read).
         X = self._read(X)
-        step = int(getattr(self, "frame_step", 1))
+        step = int(self.frame_step)
         lengths = np.array([len(x) for x in next(iter(X.features.values()))], dtype=np.int64)
         spans = [(i, a, b) for i, n in enumerate(lengths) for a, b in trim_ranges(n, self.trim)[1:]]
         first = []

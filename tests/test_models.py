@@ -9,6 +9,7 @@ from sklearn.base import clone
 from sklearn.utils.estimator_checks import parametrize_with_checks
 
 import mocapdb
+from mocapdb import artifacts
 from mocapdb.kernels.tsvq import encode_greedy, fit_tsvq
 from mocapdb.models.clips import BODY_PARTS, ClipSet, as_clipset
 from mocapdb.models.codebook_encoder import (
@@ -340,7 +341,7 @@ def test_improved_is_deterministic_and_clonable():
     assert (runs[0][0] == y[te]).mean() >= 0.8
 
 
-def test_frame_step_reads_every_kth_frame_and_reports_frames_of_the_clips():
+def test_frame_step_reads_every_kth_frame_and_reports_frames_of_the_clips(tmp_path):
     """A model at frame_step k is a frame_step 1 model of every k-th frame of the clips; the
     spans it names clips by are frames of the clips as given."""
     X, y, subjects = synthetic_clips()
@@ -362,13 +363,18 @@ def test_frame_step_reads_every_kth_frame_and_reports_frames_of_the_clips():
     assert (got.spans[:, 0] > 0).any() and (got.spans[:, 1] < n).any()  # trims named clips
     np.testing.assert_array_equal(model.transform(X), ref.transform(strided))
     np.testing.assert_array_equal(model.predict(X), ref.predict(strided))
-    # A model stored before the parameter existed has no such attribute: it reads every frame.
-    legacy = clone(model).set_params(frame_step=1)
-    legacy.__dict__.update({k: v for k, v in model.__dict__.items() if k.endswith("_")})
-    every = legacy.transform(X)
-    del legacy.frame_step
-    np.testing.assert_array_equal(legacy.transform(X), every)
-    assert not np.array_equal(every, model.transform(X))
+    # A model file written before the parameter existed holds no such attribute: loaded, the
+    # model reads every frame, as it was trained to.
+    every = clone(model).set_params(frame_step=1)
+    every.__dict__.update({k: v for k, v in model.__dict__.items() if k.endswith("_")})
+    old = clone(model)
+    old.__dict__.update({k: v for k, v in model.__dict__.items() if k.endswith("_")})
+    del old.frame_step
+    name, sha = artifacts.save(old, tmp_path, "old")
+    legacy = artifacts.load(tmp_path, name, sha)
+    assert legacy.frame_step == 1 and "frame_step=1" in repr(legacy)
+    np.testing.assert_array_equal(legacy.transform(X), every.transform(X))
+    assert not np.array_equal(legacy.transform(X), model.transform(X))
 
 
 @pytest.mark.parametrize("step", [0, -1, 1.5, True, "2"])
