@@ -30,12 +30,11 @@ def pyramid(deep, levels) -> np.ndarray:
         )
     n, P = len(blocks[0]), len(BODY_PARTS)
     x = np.stack(blocks, axis=1)  # (n_clips, n_codebooks * P, 2**depth)
-    at = {x.shape[2]: x}
-    while x.shape[2] > 2 ** min(levels):
-        x = x[:, :, 0::2] + x[:, :, 1::2]
-        at[x.shape[2]] = x
+    at = {}
+    for L in sorted(set(levels), reverse=True):  # each level from the one above it
+        x = at[L] = coarsen(x, L)
     return np.hstack(
-        [at[2**L][:, c * P : (c + 1) * P].reshape(n, -1) for c in range(len(deep)) for L in levels]
+        [at[L][:, c * P : (c + 1) * P].reshape(n, -1) for c in range(len(deep)) for L in levels]
     )
 
 
@@ -57,10 +56,10 @@ def deep_shares(codes, depth: int) -> np.ndarray:
 
 
 def coarsen(shares: np.ndarray, level: int) -> np.ndarray:
-    """Shares at a shallower ``level``: children ``2i, 2i+1`` sum into node ``i`` (the
-    greedy codes' prefix property), shape (n_clips, 2**level)."""
-    # Halved level by level, as pyramid() sums them (the same numbers either way).
+    """Shares (or counts) at a shallower ``level``, along the last axis: children ``2i,
+    2i+1`` sum into node ``i`` (the greedy codes' prefix property), shape (..., 2**level).
+    Halved one level at a time, so the sums are the same from any deeper level."""
     x = shares
-    while x.shape[1] > 2**level:
-        x = x[:, 0::2] + x[:, 1::2]
+    while x.shape[-1] > 2**level:
+        x = x[..., 0::2] + x[..., 1::2]
     return x

@@ -29,6 +29,7 @@ from mocapdb.kernels.range_codes import (
     tree_planes,
 )
 from mocapdb.models.clips import BODY_PARTS
+from mocapdb.models.pyramid import coarsen
 
 __all__ = ["RangeScorer", "uncentred_name"]
 
@@ -91,7 +92,7 @@ class RangeScorer:
                     -1, bins
                 )
                 per_part.append(np.cumsum(run, axis=0, out=run))
-            pyramid = np.hstack([b for L in self.levels for b in _coarsen(per_part, L)])
+            pyramid = np.hstack([coarsen(x, L) for L in self.levels for x in per_part])
             # Codewords the clip never uses are zero in every range: left out of the products
             # (a clip uses about a third of the range classifier's).
             used = np.flatnonzero(pyramid[-1] != pyramid[0])
@@ -189,7 +190,7 @@ class RangeScorer:
             # ImprovedClassifier._hist's order: level after level, part after part, per set.
             col = offset
             for L in self.levels:
-                for block in _coarsen(counts, L):
+                for block in (coarsen(x, L) for x in counts):
                     used = np.flatnonzero(block.any(axis=0))
                     blocks.append(block[:, used] * inv_length)
                     cols.append(col + used)
@@ -244,17 +245,6 @@ class RangeScorer:
 
     def _keep(self, M: np.ndarray) -> np.ndarray:
         return M if self.columns is None else M[:, self.columns]
-
-
-def _coarsen(per_part, level: int) -> list[np.ndarray]:
-    """Each part's counts (rows, 2**depth) summed into the ``level`` codewords (children
-    ``2i, 2i+1`` of node ``i``, the greedy codes' prefix property)."""
-    out = []
-    for x in per_part:
-        while x.shape[1] > 2**level:
-            x = x[:, 0::2] + x[:, 1::2]
-        out.append(x)
-    return out
 
 
 def _ovo_coefficients(svc, H_fit: np.ndarray, dtype):
